@@ -1,0 +1,147 @@
+"""The `cwi` command line: one entry point, subcommands per stage of the pipeline."""
+
+from __future__ import annotations
+
+import json
+import sys
+import warnings
+from dataclasses import dataclass
+from typing import Annotated
+
+import tyro
+
+# torch warns about torch.jit.script when mjlab is imported; it says nothing about the user's run.
+warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=FutureWarning)
+
+from cwi.robots import get_robot, robot_names  # noqa: E402
+from cwi.robots.spec import RobotSpec  # noqa: E402
+
+
+def _joint_table(spec: RobotSpec) -> str:
+  header = (
+    f"{'joint':<28} {'group':<5} {'lower':>7} {'upper':>7} {'effort':>6} {'vel':>5} "
+    f"{'armature':>9} {'Kp':>7} {'Kd':>6} {'q0':>6} {'alpha':>6}"
+  )
+  rows = [header, "-" * len(header)]
+  for j in spec.joints:
+    rows.append(
+      f"{j.name:<28} {j.group:<5} {j.lower:>7.3f} {j.upper:>7.3f} {j.effort_limit:>6.1f} "
+      f"{j.velocity_limit:>5.1f} {j.armature:>9.5f} {j.stiffness:>7.1f} {j.damping:>6.2f} "
+      f"{j.nominal:>6.3f} {j.action_scale:>6.3f}"
+    )
+  return "\n".join(rows)
+
+
+def describe(spec: RobotSpec) -> str:
+  """Human-readable summary of a robot spec (what `cwi robots show` prints)."""
+  info = spec.to_dict()
+  ranges = spec.command_ranges
+  requested = spec.requested_command_ranges
+  lines = [
+    f"{spec.name}: {spec.description}",
+    f"  actions {spec.num_actions} = lower {len(spec.lower_joints)} + upper "
+    f"{len(spec.upper_joints)} + head {len(spec.head_joints)}; "
+    f"physics {1 / spec.physics_dt:.0f} Hz, policy {1 / spec.policy_dt:.0f} Hz",
+    f"  base body {spec.base_body}, IMU site {spec.imu_site}, feet {', '.join(spec.foot_bodies)}",
+    f"  base height at q0 {spec.standing_base_height:.3f} m; feasible base height "
+    f"[{spec.feasible_base_height[0]:.3f}, {spec.feasible_base_height[1]:.3f}] m",
+    "",
+    _joint_table(spec),
+    "",
+    "key bodies K_u: " + ", ".join(f"{r}={b}" for r, b in spec.upper_key_bodies.items()),
+    "key bodies K_l: " + ", ".join(f"{r}={b}" for r, b in spec.lower_key_bodies.items()),
+    f"head body: {spec.head_body}",
+  ]
+  for frame in info["hand_frames"]:
+    lines.append(
+      f"hand keypoint frame {frame['side']}: site {frame['site']} on {frame['body']}, "
+      f"keypoints {frame['keypoint_offsets']}"
+    )
+  lines.append("command ranges (requested -> used):")
+  for key in ("lin_vel_x", "lin_vel_y", "ang_vel_z", "base_height"):
+    req, used = getattr(requested, key), getattr(ranges, key)
+    mark = "" if req == used else "   (clipped to the feasible range)"
+    lines.append(
+      f"  {key:<12} [{req[0]:+.2f}, {req[1]:+.2f}] -> [{used[0]:+.3f}, {used[1]:+.3f}]{mark}"
+    )
+  for note in spec.notes:
+    lines.append(f"note: {note}")
+  return "\n".join(lines)
+
+
+@dataclass
+class RobotsList:
+  """List the robots cwi knows."""
+
+  def run(self) -> None:
+    for name in robot_names():
+      print(f"{name:<6} {get_robot(name).description}")
+
+
+@dataclass
+class RobotsShow:
+  """Show a robot's joint table, key bodies, hand keypoint frames and command ranges."""
+
+  name: tyro.conf.Positional[str]
+  json: bool = False
+  """Print machine-readable JSON instead of the table."""
+
+  def run(self) -> None:
+    spec = get_robot(self.name)
+    print(json.dumps(spec.to_dict(), indent=2) if self.json else describe(spec))
+
+
+@dataclass
+class RobotsStand:
+  """Hold the nominal pose under PD in mjlab and report whether the robots stay up."""
+
+  name: tyro.conf.Positional[str]
+  num_envs: int = 16
+  seconds: float = 5.0
+  device: str = "cpu"
+
+  def run(self) -> None:
+    from cwi.robots.feasibility import passive_standing_margin
+    from cwi.robots.standing import run_standing_check
+
+    spec = get_robot(self.name)
+    report = run_standing_check(spec, self.num_envs, self.seconds, self.device)
+    result = report.as_dict() | {"passive_standing_margin": passive_standing_margin(spec)}
+    print(json.dumps(result, indent=2))
+
+
+RobotsCommand = (
+  Annotated[RobotsList, tyro.conf.subcommand("list")]
+  | Annotated[RobotsShow, tyro.conf.subcommand("show")]
+  | Annotated[RobotsStand, tyro.conf.subcommand("stand")]
+)
+
+
+@dataclass
+class Robots:
+  """Robot models and their specs."""
+
+  command: RobotsCommand
+
+  def run(self) -> None:
+    self.command.run()
+
+
+# Top-level subcommands; later stages (retarget, dataset, train, eval, export, teleop) add theirs.
+COMMANDS: dict[str, type] = {"robots": Robots}
+
+
+def main(argv: list[str] | None = None) -> int:
+  cmd = tyro.extras.subcommand_cli_from_dict(
+    COMMANDS, args=argv, config=(tyro.conf.OmitSubcommandPrefixes,), prog="cwi"
+  )
+  try:
+    cmd.run()
+  except KeyError as err:
+    print(f"error: {err.args[0]}", file=sys.stderr)
+    return 2
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,23 @@
+"""Shared test fixtures: where the reference data of ../shared lives (skip when it is absent)."""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import pytest
+
+# torch warns about torch.jit.script when mjlab is imported; it is not about our code.
+warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=FutureWarning)
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DIR = Path(os.environ.get("CWI_SHARED_DIR", REPO_ROOT.parent / "shared"))
+
+
+def shared_path(*parts: str) -> Path:
+  """A path under ../shared, or skip the test with the reason when it is not there."""
+  path = SHARED_DIR.joinpath(*parts)
+  if not path.exists():
+    pytest.skip(f"reference data not found at {path} (set CWI_SHARED_DIR to the shared folder)")
+  return path
