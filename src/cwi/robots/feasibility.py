@@ -55,7 +55,7 @@ def _leg_joint(spec: RobotSpec, side: str, role: str) -> str:
   return matches[0]
 
 
-def _support_x(model: mujoco.MjModel, data: mujoco.MjData, foot_body: str, sole_site: str):
+def _support_x(model: mujoco.MjModel, foot_body: str, sole_site: str) -> tuple[float, float]:
   """Heel and toe x of a foot's collision geometry, relative to its sole site, in the foot frame."""
   body = model.body(foot_body).id
   xs = []
@@ -86,7 +86,7 @@ def base_height_range(spec: RobotSpec) -> BaseHeightRange:
   for i, (j, role) in enumerate(zip(right_joints, _LEG_ROLES, strict=True)):
     lo, hi = model.joint(j).range * _MIRROR[role]
     lower[i], upper[i] = max(lower[i], min(lo, hi)), min(upper[i], max(lo, hi))
-  heel, toe = _support_x(model, data, spec.foot_bodies[0], spec.sole_sites[0])
+  heel, toe = _support_x(model, spec.foot_bodies[0], spec.sole_sites[0])
   q_nominal = spec.nominal_pose()
 
   def pose(x: np.ndarray) -> dict[str, float]:

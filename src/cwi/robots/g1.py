@@ -6,6 +6,7 @@ from mjlab.actuator import BuiltinPositionActuatorCfg
 from mjlab.asset_zoo.robots.unitree_g1 import g1_constants as g1
 
 from cwi.robots.spec import (
+  HAND_KEYPOINT_OFFSETS,
   LEG_PARTS,
   SHOULDER_ELBOW_PARTS,
   WAIST_JOINTS,
@@ -36,8 +37,6 @@ _SPEED_OF_ACTUATOR = {
 # Lowest and highest base height standing balanced on flat feet, from
 # cwi.robots.feasibility.base_height_range (tests recompute it).
 FEASIBLE_BASE_HEIGHT = (0.181, 0.794)
-
-HAND_KEYPOINT_OFFSETS = ((0.1, 0.0, 0.0), (0.0, 0.1, 0.0), (0.0, 0.0, 0.1))
 
 
 def make_g1_spec() -> RobotSpec:
@@ -70,6 +69,7 @@ def make_g1_spec() -> RobotSpec:
       {"hip": "hip_roll_link", "knee": "knee_link", "ankle": "ankle_roll_link"}
     ),
     head_body="torso_link",
+    # The palm sites of mjlab's model are the hand frames (x points out of the palm).
     hand_frames=(
       HandKeypointFrame("left", "left_palm", "left_wrist_yaw_link", HAND_KEYPOINT_OFFSETS),
       HandKeypointFrame("right", "right_palm", "right_wrist_yaw_link", HAND_KEYPOINT_OFFSETS),

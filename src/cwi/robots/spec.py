@@ -81,6 +81,11 @@ class CommandRanges:
     return {k: list(v) for k, v in self.__dict__.items()}
 
 
+# Three points 0.1 m along the hand frame's axes: their base-frame positions are the 9-D keypoint
+# pose (Allshire et al. 2022); a position error of the frame moves all three, a rotation error
+# of theta moves them by about 0.1 * theta.
+HAND_KEYPOINT_OFFSETS = ((0.1, 0.0, 0.0), (0.0, 0.1, 0.0), (0.0, 0.0, 0.1))
+
 # The paper's command box (Sec. IV-A); v_y is not bounded there, we use +-0.3 m/s.
 PAPER_COMMAND_RANGES = CommandRanges(
   lin_vel_x=(-0.5, 1.0), lin_vel_y=(-0.3, 0.3), ang_vel_z=(-1.2, 1.2), base_height=(0.17, 0.9)

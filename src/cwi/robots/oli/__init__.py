@@ -12,6 +12,7 @@ from mjlab.utils.spec_config import CollisionCfg
 
 from cwi.robots.spec import (
   ACTION_SCALE_EFFORT_FRACTION,
+  HAND_KEYPOINT_OFFSETS,
   LEG_PARTS,
   SHOULDER_ELBOW_PARTS,
   WAIST_JOINTS,
@@ -75,8 +76,6 @@ FULL_COLLISION = CollisionCfg(
 # Lowest and highest base height standing balanced on flat feet, from
 # cwi.robots.feasibility.base_height_range (tests recompute it).
 FEASIBLE_BASE_HEIGHT = (0.138, 0.907)
-
-HAND_KEYPOINT_OFFSETS = ((0.1, 0.0, 0.0), (0.0, 0.1, 0.0), (0.0, 0.0, 0.1))
 
 
 @cache
