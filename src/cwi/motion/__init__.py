@@ -1,0 +1,1 @@
+"""Human motion import (BVH today; AMASS, presets and HumanMotion next) and, later, retargeting."""

@@ -1,0 +1,252 @@
+"""BVH reader: any hierarchy, any channel and rotation order, End Sites, LF or CRLF line endings.
+
+This module parses a file into its skeleton and per-frame channels and runs forward kinematics in
+the file's own units and axes. Turning that into a canonical `HumanMotion` (metres, Z-up, canonical
+joint names via presets) is the next layer (issue 3, not yet written).
+
+Conventions of the format, as exporters use them: a joint's rotation channels are intrinsic Euler
+angles in degrees applied in the listed order (`Zrotation Yrotation Xrotation` means R = Rz Ry Rx);
+a joint with position channels takes them as its translation from the parent (replacing its
+OFFSET); End Sites become leaf joints named `<parent>_end` with no channels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+_ROTATION_CHANNELS = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
+_POSITION_CHANNELS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
+
+
+class BvhFormatError(ValueError):
+  """A BVH file that cannot be read; the message names the file, the line and what was expected."""
+
+
+@dataclass(frozen=True)
+class BvhClip:
+  """A parsed BVH file. Joint arrays are in file order (parents before children)."""
+
+  path: Path
+  joint_names: tuple[str, ...]
+  parents: tuple[int, ...]
+  """Index of each joint's parent; -1 for the root."""
+  offsets: np.ndarray
+  """(J, 3) rest translation of each joint from its parent, file units."""
+  rotation_orders: tuple[str, ...]
+  """Intrinsic Euler order per joint ('ZYX', ...); '' for joints without rotation channels."""
+  rotations_deg: np.ndarray
+  """(T, J, 3) Euler angles in each joint's rotation order (zeros where a joint has none)."""
+  translations: np.ndarray
+  """(T, J, 3) per-frame translation from the parent (the OFFSET unless position channels exist)."""
+  frame_time: float
+  """Seconds per frame."""
+
+  @property
+  def num_frames(self) -> int:
+    return self.rotations_deg.shape[0]
+
+  @property
+  def fps(self) -> float:
+    return 1.0 / self.frame_time
+
+  def is_end_site(self, joint: int) -> bool:
+    return self.joint_names[joint].endswith("_end") and self.rotation_orders[joint] == ""
+
+  def local_rotations(self) -> Rotation:
+    """(T, J) local rotations as one flat scipy Rotation of length T*J (frame-major)."""
+    t, j = self.num_frames, len(self.joint_names)
+    quats = np.zeros((t, j, 4))
+    quats[..., 3] = 1.0
+    for order in set(self.rotation_orders) - {""}:
+      cols = [i for i, o in enumerate(self.rotation_orders) if o == order]
+      rot = Rotation.from_euler(order, self.rotations_deg[:, cols].reshape(-1, 3), degrees=True)
+      quats[:, cols] = rot.as_quat().reshape(t, len(cols), 4)
+    return Rotation.from_quat(quats.reshape(-1, 4))
+
+  def forward_kinematics(self) -> tuple[np.ndarray, np.ndarray]:
+    """Global joint positions (T, J, 3) in file units and global rotations (T, J, 4) wxyz."""
+    t, j = self.num_frames, len(self.joint_names)
+    local = self.local_rotations().as_matrix().reshape(t, j, 3, 3)
+    rot = np.empty_like(local)
+    pos = np.empty((t, j, 3))
+    for i, parent in enumerate(self.parents):
+      if parent < 0:
+        rot[:, i] = local[:, i]
+        pos[:, i] = self.translations[:, i]
+      else:
+        rot[:, i] = rot[:, parent] @ local[:, i]
+        pos[:, i] = pos[:, parent] + np.einsum(
+          "tab,tb->ta", rot[:, parent], self.translations[:, i]
+        )
+    xyzw = Rotation.from_matrix(rot.reshape(-1, 3, 3)).as_quat().reshape(t, j, 4)
+    return pos, np.concatenate([xyzw[..., 3:], xyzw[..., :3]], axis=-1)
+
+
+class _Tokens:
+  """Whitespace tokens with their line numbers, for error messages."""
+
+  def __init__(self, path: Path, text: str) -> None:
+    self.path = path
+    self.items = [
+      (tok, n) for n, line in enumerate(text.splitlines(), start=1) for tok in line.split()
+    ]
+    self.i = 0
+
+  def line(self) -> int:
+    return self.items[min(self.i, len(self.items) - 1)][1] if self.items else 0
+
+  def fail(self, expected: str) -> BvhFormatError:
+    found = self.items[self.i][0] if self.i < len(self.items) else "end of file"
+    return BvhFormatError(f"{self.path}: line {self.line()}: expected {expected}, found '{found}'")
+
+  def next(self, expected: str = "a token") -> str:
+    if self.i >= len(self.items):
+      raise self.fail(expected)
+    tok = self.items[self.i][0]
+    self.i += 1
+    return tok
+
+  def expect(self, word: str) -> None:
+    if self.i >= len(self.items) or self.items[self.i][0] != word:
+      raise self.fail(f"'{word}'")
+    self.i += 1
+
+  def number(self, what: str) -> float:
+    tok = self.next(what)
+    try:
+      return float(tok)
+    except ValueError:
+      self.i -= 1
+      raise self.fail(what) from None
+
+
+def read_bvh(path: str | Path) -> BvhClip:
+  """Parse a BVH file (hierarchy and motion)."""
+  path = Path(path)
+  try:
+    text = path.read_text(encoding="utf-8", errors="replace")
+  except OSError as err:
+    raise BvhFormatError(f"{path}: cannot read the file ({err.strerror})") from err
+  tokens = _Tokens(path, text)
+  names: list[str] = []
+  parents: list[int] = []
+  offsets: list[tuple[float, float, float]] = []
+  channels: list[list[str]] = []
+
+  def parse_joint(parent: int, is_end: bool) -> None:
+    if is_end:
+      tokens.expect("Site")
+      name = f"{names[parent]}_end"
+    else:
+      name = tokens.next("a joint name")
+    if name in names:
+      raise BvhFormatError(f"{path}: line {tokens.line()}: joint name '{name}' appears twice")
+    index = len(names)
+    names.append(name)
+    parents.append(parent)
+    tokens.expect("{")
+    tokens.expect("OFFSET")
+    offsets.append(tuple(tokens.number("an OFFSET value") for _ in range(3)))  # type: ignore[arg-type]
+    joint_channels: list[str] = []
+    if not is_end:
+      tokens.expect("CHANNELS")
+      count_tok = tokens.next("a channel count")
+      if not count_tok.isdigit():
+        tokens.i -= 1
+        raise tokens.fail("a channel count")
+      for _ in range(int(count_tok)):
+        ch = tokens.next("a channel name")
+        if ch not in _ROTATION_CHANNELS and ch not in _POSITION_CHANNELS:
+          tokens.i -= 1
+          raise tokens.fail("a channel name (X/Y/Z position or rotation)")
+        joint_channels.append(ch)
+    channels.append(joint_channels)
+    while True:
+      tok = tokens.next("'JOINT', 'End' or '}'")
+      if tok == "}":
+        return
+      if tok == "JOINT" and not is_end:
+        parse_joint(index, False)
+      elif tok == "End" and not is_end:
+        parse_joint(index, True)
+      else:
+        tokens.i -= 1
+        raise tokens.fail("'JOINT', 'End' or '}'")
+
+  tokens.expect("HIERARCHY")
+  tokens.expect("ROOT")
+  parse_joint(-1, False)
+  if tokens.i < len(tokens.items) and tokens.items[tokens.i][0] == "ROOT":
+    raise BvhFormatError(
+      f"{path}: line {tokens.line()}: files with several ROOTs are not supported"
+    )
+  tokens.expect("MOTION")
+  tokens.expect("Frames:")
+  num_frames_tok = tokens.next("a frame count")
+  if not num_frames_tok.isdigit():
+    tokens.i -= 1
+    raise tokens.fail("a frame count")
+  num_frames = int(num_frames_tok)
+  tokens.expect("Frame")
+  tokens.expect("Time:")
+  frame_time = tokens.number("the frame time in seconds")
+  if not frame_time > 0:
+    raise BvhFormatError(f"{path}: Frame Time must be positive, got {frame_time}")
+
+  width = sum(len(c) for c in channels)
+  values = tokens.items[tokens.i :]
+  if len(values) != num_frames * width:
+    raise BvhFormatError(
+      f"{path}: MOTION has {len(values)} values, expected Frames ({num_frames}) x channels "
+      f"({width}) = {num_frames * width}"
+    )
+  try:
+    data = np.array([float(v) for v, _ in values]).reshape(num_frames, width)
+  except ValueError:
+    bad = next((v, n) for v, n in values if not _is_float(v))
+    raise BvhFormatError(f"{path}: line {bad[1]}: expected a number, found '{bad[0]}'") from None
+  if not np.all(np.isfinite(data)):
+    raise BvhFormatError(f"{path}: MOTION contains non-finite values")
+
+  num_joints = len(names)
+  offsets_arr = np.asarray(offsets, dtype=float)
+  rotations = np.zeros((num_frames, num_joints, 3))
+  translations = np.repeat(offsets_arr[None], num_frames, axis=0)
+  orders: list[str] = []
+  column = 0
+  for j, joint_channels in enumerate(channels):
+    order = ""
+    for ch in joint_channels:
+      if ch in _ROTATION_CHANNELS:
+        rotations[:, j, len(order)] = data[:, column]
+        order += _ROTATION_CHANNELS[ch]
+      else:
+        translations[:, j, _POSITION_CHANNELS[ch]] = data[:, column]
+      column += 1
+    if order and (len(order) != 3 or len(set(order)) != 3):
+      raise BvhFormatError(
+        f"{path}: joint '{names[j]}' has rotation channels {order}; expected all three of X, Y, Z"
+      )
+    orders.append(order)
+  return BvhClip(
+    path=path,
+    joint_names=tuple(names),
+    parents=tuple(parents),
+    offsets=offsets_arr,
+    rotation_orders=tuple(orders),
+    rotations_deg=rotations,
+    translations=translations,
+    frame_time=frame_time,
+  )
+
+
+def _is_float(token: str) -> bool:
+  try:
+    float(token)
+  except ValueError:
+    return False
+  return True
