@@ -19,7 +19,7 @@ from typing import Any, Literal
 import mujoco
 import numpy as np
 from mjlab.actuator import BuiltinPositionActuatorCfg
-from mjlab.entity import EntityArticulationInfoCfg, EntityCfg
+from mjlab.entity import Entity, EntityArticulationInfoCfg, EntityCfg
 from mjlab.utils.spec_config import CollisionCfg
 
 JointGroup = Literal["lower", "upper", "head"]
@@ -275,8 +275,6 @@ class RobotSpec:
 
   def compile_sim_model(self) -> mujoco.MjModel:
     """The model mjlab simulates: the MJCF plus actuators, armature and collision settings."""
-    from mjlab.entity import Entity
-
     return Entity(self.entity_cfg()).spec.compile()
 
   @cached_property
