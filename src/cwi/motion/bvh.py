@@ -18,11 +18,14 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from cwi.motion.human import MotionFormatError
+from cwi.motion.kinematics import chain_forward_kinematics, matrices_to_wxyz
+
 _ROTATION_CHANNELS = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
 _POSITION_CHANNELS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
 
 
-class BvhFormatError(ValueError):
+class BvhFormatError(MotionFormatError):
   """A BVH file that cannot be read; the message names the file, the line and what was expected."""
 
 
@@ -71,19 +74,8 @@ class BvhClip:
     """Global joint positions (T, J, 3) in file units and global rotations (T, J, 4) wxyz."""
     t, j = self.num_frames, len(self.joint_names)
     local = self.local_rotations().as_matrix().reshape(t, j, 3, 3)
-    rot = np.empty_like(local)
-    pos = np.empty((t, j, 3))
-    for i, parent in enumerate(self.parents):
-      if parent < 0:
-        rot[:, i] = local[:, i]
-        pos[:, i] = self.translations[:, i]
-      else:
-        rot[:, i] = rot[:, parent] @ local[:, i]
-        pos[:, i] = pos[:, parent] + np.einsum(
-          "tab,tb->ta", rot[:, parent], self.translations[:, i]
-        )
-    xyzw = Rotation.from_matrix(rot.reshape(-1, 3, 3)).as_quat().reshape(t, j, 4)
-    return pos, np.concatenate([xyzw[..., 3:], xyzw[..., :3]], axis=-1)
+    pos, rot = chain_forward_kinematics(self.parents, self.translations, local)
+    return pos, matrices_to_wxyz(rot)
 
 
 class _Tokens:
