@@ -1,0 +1,1 @@
+"""Kinematic retargeting of `HumanMotion` clips to a robot (see docs/retargeting.md)."""

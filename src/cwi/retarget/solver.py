@@ -1,0 +1,386 @@
+"""Whole-clip retargeting: Gauss-Newton on all frames at once, with an exact banded solve.
+
+Unknowns per frame: base position, base orientation (world-frame rotation increments) and the
+joint angles. Residuals per frame: key-point positions, hand orientations, sole-corner heights in
+stance (and below the ground at any time), the foot's heading, a weak pull to q0. Residuals across
+frames: velocity and acceleration of every unknown (explicit temporal smoothness) and the sole's
+horizontal motion between two stance frames (skating). The Gauss-Newton matrix is block
+pentadiagonal; it is solved exactly by a banded Cholesky factorisation (scipy/LAPACK), so one step
+costs O(T n^3) for T frames and n unknowns per frame (see `_BandedLayout`). Joint limits hold exactly: every step is
+projected onto the box. Levenberg-Marquardt damping keeps steps that increase the cost out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+from scipy.spatial.transform import Rotation
+
+from cwi.motion.human import SIDES
+from cwi.retarget.robot_points import KEY_POINT_ROLES, RobotPoints
+from cwi.retarget.targets import Targets
+
+LIMIT_MARGIN_RAD = 1e-6
+"""Joint angles are kept this far inside the model's range (float round-off on save)."""
+
+
+@dataclass(frozen=True)
+class RetargetWeights:
+  """Residual weights. Positions are in metres, angles in radians, derivatives per output frame."""
+
+  key_points: dict[str, float] = field(
+    default_factory=lambda: {
+      "pelvis": 3.0,
+      **{f"{s}_{p}": w for s in SIDES for p, w in (("hip", 1.0), ("knee", 1.0), ("ankle", 2.0))},
+      **{
+        f"{s}_{p}": w
+        for s in SIDES
+        for p, w in (("shoulder", 1.0), ("elbow", 1.0), ("wrist", 1.5), ("hand", 1.5))
+      },
+      "head": 0.5,
+    }
+  )
+  hand_orientation: float = 0.15
+  """Per radian: a hand keypoint 0.1 m from the hand frame moves 0.1 m per radian."""
+  sole_contact: float = 5.0
+  ground_penetration: float = 10.0
+  skating: float = 5.0
+  foot_heading: float = 0.5
+  joint_prior: float = 0.02
+  velocity: float = 0.05
+  acceleration: float = 1.5
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+  max_iterations: int = 12
+  tolerance: float = 2e-2
+  """Stop when an accepted step lowers the cost by less than this fraction."""
+  initial_damping: float = 1e-3
+
+
+@dataclass
+class Solution:
+  root_pos: np.ndarray
+  root_rot: np.ndarray
+  joint_pos: np.ndarray
+  iterations: int
+  cost_history: list[float]
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+  out = np.zeros((*v.shape, 3))
+  out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+  out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+  out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+  return out
+
+
+def _rotvec(m: np.ndarray) -> np.ndarray:
+  return Rotation.from_matrix(m.reshape(-1, 3, 3)).as_rotvec().reshape(*m.shape[:-2], 3)
+
+
+class Retargeter:
+  """Solves one clip for one robot (`RobotPoints`)."""
+
+  def __init__(
+    self,
+    robot: RobotPoints,
+    weights: RetargetWeights | None = None,
+    settings: SolverSettings | None = None,
+  ) -> None:
+    self.robot = robot
+    self.weights = weights or RetargetWeights()
+    self.settings = settings or SolverSettings()
+    kin = robot.kinematics
+    self.nq = kin.num_joints
+    self.n = 6 + self.nq
+    self.lower = kin.joint_lower.numpy() + LIMIT_MARGIN_RAD
+    self.upper = kin.joint_upper.numpy() - LIMIT_MARGIN_RAD
+    nominal = robot.spec.nominal_pose()
+    self.q0 = np.clip([nominal.get(j, 0.0) for j in kin.joint_names], self.lower, self.upper)
+    self.mask = kin.ancestor_mask.numpy()
+    self.joint_body = kin.joint_body.numpy()
+    self.joint_axis = kin.joint_axis.numpy()
+    self.joint_anchor = kin.joint_anchor.numpy()
+    # Points: key points, then 4 sole corners per foot, then the toe-front midpoint per foot.
+    bodies = [p.body for p in robot.key_points]
+    offsets = [p.offset for p in robot.key_points]
+    for side in range(2):
+      bodies += [robot.foot_bodies[side]] * 5
+      corners = robot.sole_corners[side]
+      offsets += [*corners, corners[2:].mean(axis=0)]
+    self.point_body = np.array(bodies)
+    self.point_offset = np.array(offsets)
+    self.num_key = len(robot.key_points)
+    self.corner_index = np.array([[self.num_key + 5 * s + c for c in range(4)] for s in range(2)])
+    self.toe_index = np.array([self.num_key + 5 * s + 4 for s in range(2)])
+    ankles = [KEY_POINT_ROLES.index(f"{s}_ankle") for s in SIDES]
+    self.ankle_index = np.array(ankles)
+    rest = robot.rest_points
+    self.toe_reach = np.array(
+      [
+        np.linalg.norm(
+          (robot.sole_corners[s][2:].mean(axis=0) + rest[f"{side}_ankle"])[:2]
+          - rest[f"{side}_ankle"][:2]
+        )
+        for s, side in enumerate(SIDES)
+      ]
+    )
+    self.key_weights = np.array([self.weights.key_points[r] for r in KEY_POINT_ROLES])
+
+  # Model evaluation.
+
+  def _evaluate(self, root_pos, root_rot, q):
+    body_pos, body_rot = self.robot.forward(root_pos, root_rot, q)
+    points = body_pos[:, self.point_body] + np.einsum(
+      "tpij,pj->tpi", body_rot[:, self.point_body], self.point_offset
+    )
+    axes = np.einsum("tjab,jb->tja", body_rot[:, self.joint_body], self.joint_axis)
+    anchors = body_pos[:, self.joint_body] + np.einsum(
+      "tjab,jb->tja", body_rot[:, self.joint_body], self.joint_anchor
+    )
+    return body_pos, body_rot, points, axes, anchors
+
+  def _point_jacobian(self, points, root_pos, axes, anchors) -> np.ndarray:
+    t, p = points.shape[:2]
+    jac = np.zeros((t, p, 3, self.n))
+    jac[..., :3] = np.eye(3)
+    jac[..., 3:6] = -_skew(points - root_pos[:, None])
+    lever = points[:, :, None] - anchors[:, None]
+    ax = axes[:, None]
+    mask = self.mask[self.point_body][None]
+    # axis x lever, written out (np.cross is several times slower on these shapes).
+    jac[:, :, 0, 6:] = (ax[..., 1] * lever[..., 2] - ax[..., 2] * lever[..., 1]) * mask
+    jac[:, :, 1, 6:] = (ax[..., 2] * lever[..., 0] - ax[..., 0] * lever[..., 2]) * mask
+    jac[:, :, 2, 6:] = (ax[..., 0] * lever[..., 1] - ax[..., 1] * lever[..., 0]) * mask
+    return jac
+
+  def _hand_frames(self, body_rot):
+    hands = np.array(self.robot.hand_bodies)
+    return body_rot[:, hands] @ np.stack(self.robot.hand_alignment)
+
+  # Residuals.
+
+  def _frame_terms(self, targets: Targets, state):
+    """Per-frame residuals r (T, m) and Jacobians of the modelled quantity (T, m, n)."""
+    root_pos, root_rot, q = state
+    w = self.weights
+    _, body_rot, points, axes, anchors = self._evaluate(root_pos, root_rot, q)
+    jac = self._point_jacobian(points, root_pos, axes, anchors)
+    t = len(q)
+    rows_r, rows_j = [], []
+    # Key points.
+    kw = self.key_weights[None, :, None]
+    rows_r.append((kw * (targets.points - points[:, : self.num_key])).reshape(t, -1))
+    rows_j.append((kw[..., None] * jac[:, : self.num_key]).reshape(t, -1, self.n))
+    # Hand orientations: rotation vector of target * current^T.
+    frames = self._hand_frames(body_rot)
+    err = _rotvec(targets.hand_frames @ np.swapaxes(frames, -1, -2))
+    hand_jac = np.zeros((t, 2, 3, self.n))
+    hand_jac[..., 3:6] = np.eye(3)
+    hands = np.array(self.robot.hand_bodies)
+    hand_jac[..., 6:] = (axes[:, None] * self.mask[hands][None, :, :, None]).transpose(0, 1, 3, 2)
+    rows_r.append(w.hand_orientation * err.reshape(t, -1))
+    rows_j.append(w.hand_orientation * hand_jac.reshape(t, -1, self.n))
+    # Sole corners: on the ground in stance, never below it.
+    corner_z = points[:, self.corner_index, 2]
+    contact = targets.contact[:, :, None]
+    cw = np.where(contact, w.sole_contact, np.where(corner_z < 0.0, w.ground_penetration, 0.0))
+    rows_r.append((cw * -corner_z).reshape(t, -1))
+    rows_j.append((cw[..., None] * jac[:, self.corner_index, 2]).reshape(t, -1, self.n))
+    # Foot heading: the toe-front point ahead of the ankle along the human foot direction.
+    ankle_xy = points[:, self.ankle_index, :2]
+    toe_target = ankle_xy + self.toe_reach[None, :, None] * targets.toe_directions
+    known = (np.abs(targets.toe_directions).sum(-1, keepdims=True) > 0) * w.foot_heading
+    toe_xy = points[:, self.toe_index, :2]
+    rows_r.append((known * (toe_target - toe_xy)).reshape(t, -1))
+    toe_jac = jac[:, self.toe_index, :2] - jac[:, self.ankle_index, :2]
+    rows_j.append((known[..., None] * toe_jac).reshape(t, -1, self.n))
+    # Weak prior towards q0 (joints the targets leave free, e.g. the head, stay neutral).
+    rows_r.append(w.joint_prior * (self.q0 - q))
+    prior = np.zeros((t, self.nq, self.n))
+    prior[:, np.arange(self.nq), 6 + np.arange(self.nq)] = w.joint_prior
+    rows_j.append(prior)
+    centre = points[:, self.corner_index].mean(axis=2)
+    centre_jac = jac[:, self.corner_index].mean(axis=2)
+    return np.concatenate(rows_r, 1), np.concatenate(rows_j, 1), centre, centre_jac
+
+  def _velocities(self, state) -> np.ndarray:
+    """(T-1, n) per-frame differences of the unknowns (orientation: relative rotation vector)."""
+    root_pos, root_rot, q = state
+    rot = _rotvec(root_rot[1:] @ np.swapaxes(root_rot[:-1], -1, -2))
+    return np.concatenate([np.diff(root_pos, axis=0), rot, np.diff(q, axis=0)], axis=1)
+
+  def cost(self, targets: Targets, state) -> float:
+    r, _, centre, _ = self._frame_terms(targets, state)
+    return self._total_cost(targets, state, r, centre)
+
+  def _total_cost(self, targets, state, r, centre) -> float:
+    w = self.weights
+    v = self._velocities(state)
+    a = np.diff(v, axis=0)
+    slide = self._slide_weight(targets)[..., None] * np.diff(centre[..., :2], axis=0)
+    return float(
+      0.5 * np.sum(r**2)
+      + 0.5 * w.velocity**2 * np.sum(v**2)
+      + 0.5 * w.acceleration**2 * np.sum(a**2)
+      + 0.5 * np.sum(slide**2)
+    )
+
+  def _slide_weight(self, targets: Targets) -> np.ndarray:
+    both = targets.contact[1:] & targets.contact[:-1]
+    return both * self.weights.skating
+
+  # Solve.
+
+  def initial_state(self, targets: Targets):
+    t = len(targets.points)
+    root_pos = targets.points[:, KEY_POINT_ROLES.index("pelvis")].copy()
+    return root_pos, targets.pelvis_frames.copy(), np.tile(self.q0, (t, 1))
+
+  def solve(self, targets: Targets) -> Solution:
+    state = self.initial_state(targets)
+    t, n = len(state[2]), self.n
+    if t < 3:
+      raise ValueError(f"a clip needs at least 3 frames at the output rate, got {t}")
+    w = self.weights
+    d1 = _difference_gram(t, order=1)
+    d2 = _difference_gram(t, order=2)
+    layout = _BandedLayout(t, n)
+    damping = self.settings.initial_damping
+    r, jac, centre, centre_jac = self._frame_terms(targets, state)
+    cost = self._total_cost(targets, state, r, centre)
+    history = [cost]
+    iterations = 0
+    for iterations in range(1, self.settings.max_iterations + 1):
+      # Normal equations, blocks H[t+k, t] for k = 0, 1, 2.
+      blocks = [np.zeros((t - k, n, n)) for k in range(3)]
+      blocks[0] += np.swapaxes(jac, 1, 2) @ jac
+      rhs = np.einsum("tmn,tm->tn", jac, r)
+      smooth = [w.velocity**2 * d1[k] + w.acceleration**2 * d2[k] for k in range(3)]
+      for k in range(3):
+        blocks[k] += smooth[k][:, None, None] * np.eye(n)
+      v = self._velocities(state)
+      rhs -= w.velocity**2 * _difference_transpose(v, 1)
+      rhs -= w.acceleration**2 * _difference_transpose(np.diff(v, axis=0), 2)
+      slide_w = self._slide_weight(targets)
+      cj = centre_jac[..., :2, :]
+      # Skating residual s = w (c[t+1] - c[t]) per foot couples frames t and t+1.
+      slide = slide_w[..., None] * np.diff(centre[..., :2], axis=0)
+      a_t = slide_w[..., None, None] * cj[:-1]
+      a_n = slide_w[..., None, None] * cj[1:]
+      blocks[0][:-1] += np.einsum("tfxi,tfxj->tij", a_t, a_t)
+      blocks[0][1:] += np.einsum("tfxi,tfxj->tij", a_n, a_n)
+      blocks[1] -= np.einsum("tfxi,tfxj->tij", a_n, a_t)
+      rhs[:-1] += np.einsum("tfxi,tfx->ti", a_t, slide)
+      rhs[1:] -= np.einsum("tfxi,tfx->ti", a_n, slide)
+      _freeze_at_limits(blocks, rhs, state[2], self.lower, self.upper)
+      accepted = False
+      while damping < 1e8:
+        step = layout.solve(blocks, rhs, damping)
+        trial = self._apply(state, step)
+        r_new, jac_new, centre_new, cj_new = self._frame_terms(targets, trial)
+        new_cost = self._total_cost(targets, trial, r_new, centre_new)
+        if new_cost < cost:
+          accepted = True
+          break
+        damping *= 10.0
+      if not accepted:
+        break
+      improvement = (cost - new_cost) / max(cost, 1e-12)
+      state, cost = trial, new_cost
+      r, jac, centre, centre_jac = r_new, jac_new, centre_new, cj_new
+      history.append(cost)
+      damping = max(damping / 3.0, 1e-9)
+      if improvement < self.settings.tolerance:
+        break
+    return Solution(state[0], state[1], state[2], iterations, history)
+
+  def _apply(self, state, step: np.ndarray):
+    root_pos, root_rot, q = state
+    turn = Rotation.from_rotvec(step[:, 3:6]).as_matrix()
+    return (
+      root_pos + step[:, :3],
+      turn @ root_rot,
+      np.clip(q + step[:, 6:], self.lower, self.upper),
+    )
+
+
+def _difference_gram(t: int, order: int) -> list[np.ndarray]:
+  """Diagonals k = 0, 1, 2 of D^T D for the order-1 or order-2 difference operator D on t frames."""
+  coeffs = np.array([-1.0, 1.0]) if order == 1 else np.array([1.0, -2.0, 1.0])
+  rows = t - order
+  diags = [np.zeros(t - k) for k in range(3)]
+  for i, ci in enumerate(coeffs):
+    for j, cj in enumerate(coeffs):
+      k = j - i
+      if k >= 0:
+        diags[k][i : i + rows] += ci * cj
+  return diags
+
+
+def _difference_transpose(values: np.ndarray, order: int) -> np.ndarray:
+  """D^T applied to (t - order, n) differences, giving (t, n)."""
+  coeffs = np.array([-1.0, 1.0]) if order == 1 else np.array([1.0, -2.0, 1.0])
+  rows, n = values.shape
+  out = np.zeros((rows + order, n))
+  for i, c in enumerate(coeffs):
+    out[i : i + rows] += c * values
+  return out
+
+
+def _freeze_at_limits(blocks, rhs, q, lower, upper) -> None:
+  """Active set: a joint at a bound whose descent direction points out of the range sits out the
+  step (its rows and columns become identity), so the other unknowns do not count on it moving."""
+  n_root = 6
+  rq = rhs[:, n_root:]
+  frozen_q = ((q <= lower + 1e-9) & (rq < 0)) | ((q >= upper - 1e-9) & (rq > 0))
+  if not frozen_q.any():
+    return
+  frozen = np.zeros(rhs.shape, dtype=bool)
+  frozen[:, n_root:] = frozen_q
+  rhs[frozen] = 0.0
+  keep = ~frozen
+  blocks[0] *= keep[:, :, None] & keep[:, None, :]
+  t_idx, d_idx = np.nonzero(frozen)
+  blocks[0][t_idx, d_idx, d_idx] = 1.0
+  blocks[1] *= keep[1:, :, None] & keep[:-1, None, :]
+  blocks[2] *= keep[2:, :, None] & keep[:-2, None, :]
+
+
+class _BandedLayout:
+  """Where the lower blocks H[t+k, t] (k = 0, 1, 2) of a (t*n)^2 matrix go in LAPACK band storage.
+
+  Blocks H[t+2, t] hold only the (diagonal) acceleration terms, so the lower bandwidth is 2n
+  rather than 3n - 1; that halves the factorisation cost.
+  """
+
+  def __init__(self, t: int, n: int) -> None:
+    self.t, self.n = t, n
+    self.bandwidth = 2 * n
+    size = t * n
+    a, b = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    self.keep = [a >= b, np.ones((n, n), dtype=bool), a == b]
+    self.flat = []
+    for k, keep in enumerate(self.keep):
+      frames = np.arange(t - k)[:, None]
+      rows = (k * n + a - b)[keep][None]
+      cols = frames * n + b[keep][None]
+      self.flat.append((rows * size + cols).ravel())
+    self.diagonal = (np.arange(size)).astype(np.int64)
+
+  def solve(self, blocks: list[np.ndarray], rhs: np.ndarray, damping: float) -> np.ndarray:
+    """Solve (H + damping * diag(H)) x = rhs."""
+    size = self.t * self.n
+    ab = np.zeros((self.bandwidth + 1) * size)
+    for k, block in enumerate(blocks):
+      ab[self.flat[k]] = block[:, self.keep[k]].ravel()
+    ab[self.diagonal] *= 1.0 + damping
+    ab[self.diagonal] += damping * 1e-6
+    ab = ab.reshape(self.bandwidth + 1, size)
+    return scipy.linalg.solveh_banded(ab, rhs.reshape(-1), lower=True, check_finite=False).reshape(
+      self.t, self.n
+    )

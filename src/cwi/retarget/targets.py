@@ -1,0 +1,183 @@
+"""Human -> robot targets: scale the human to the robot and put the robot's soles on the ground.
+
+Scaling is per segment, fitted from the two rest poses. Limb bones (thigh, shank, upper arm,
+forearm, hand) keep the human's direction at every frame and take the robot's length. The rigid
+parts (pelvis: hip centre -> hips and base; torso: shoulder centre -> shoulders) take the robot's
+own offsets, turned by the human's pelvis and torso frames. The hip centre moves like the human's,
+scaled by the leg-length ratio (so strides and squat depths fit the robot's legs); the shoulder
+centre hangs from it along the human's trunk, scaled by the trunk-length ratio.
+
+Ground alignment: a smooth vertical shift, interpolated through the stance frames, puts the target
+ankles in flat-foot stance at the robot's ankle height above its sole (captures drift in height by
+centimetres). Stance ("contact") frames are where a foot is nearly still and near the lowest
+height the feet reach within about a second.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import minimum_filter1d, uniform_filter1d
+from scipy.spatial.transform import Rotation
+
+from cwi.motion.human import SIDES, HumanMotion
+from cwi.retarget.robot_points import KEY_POINT_ROLES, RobotPoints, hand_rest_frame
+
+CONTACT_HEIGHT_M = 0.04
+"""A foot within this height of its lowest plateau (and slower than `CONTACT_SPEED_MPS`) is in
+stance."""
+CONTACT_SPEED_MPS = 0.35
+MAX_JOINT_SPEED_MPS = 25.0
+"""Faster joint motion than this is a capture glitch (e.g. the T-pose frame 0 of CMU files)."""
+
+
+@dataclass(frozen=True)
+class Targets:
+  """What the solver matches, per frame (T) at the output rate."""
+
+  points: np.ndarray
+  """(T, K, 3) target positions of the robot points in `KEY_POINT_ROLES` order."""
+  hand_frames: np.ndarray
+  """(T, 2, 3, 3) target canonical hand frames (left, right)."""
+  toe_directions: np.ndarray
+  """(T, 2, 2) unit horizontal foot directions (ankle -> toe); zero where unknown."""
+  contact: np.ndarray
+  """(T, 2) bool, flat-foot stance of the left and right foot."""
+  pelvis_frames: np.ndarray
+  """(T, 3, 3) human pelvis frame (columns forward, left, up), for the initial guess."""
+  scales: dict[str, float]
+  ground_shift_m: np.ndarray
+  """(T,) vertical shift applied to the scaled targets."""
+
+
+def longest_continuous_span(motion: HumanMotion, max_speed: float = MAX_JOINT_SPEED_MPS):
+  """(start, stop) of the longest run of frames without a jump faster than `max_speed`."""
+  jumps = np.linalg.norm(np.diff(motion.positions, axis=0), axis=-1).max(axis=1) * motion.fps
+  breaks = np.flatnonzero(jumps > max_speed)
+  edges = np.concatenate([[0], breaks + 1, [motion.num_frames]])
+  longest = int(np.argmax(np.diff(edges)))
+  return int(edges[longest]), int(edges[longest + 1])
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+  return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+
+
+def body_frame(left: np.ndarray, up: np.ndarray) -> np.ndarray:
+  """(..., 3, 3) frames with columns forward, left, up from a left vector and an up vector."""
+  z = _unit(up)
+  y = _unit(left - z * np.sum(left * z, axis=-1, keepdims=True))
+  return np.stack([np.cross(y, z), y, z], axis=-1)
+
+
+def _trunk_top(m: HumanMotion, points: np.ndarray) -> np.ndarray:
+  return 0.5 * (points[..., m.index("left_shoulder"), :] + points[..., m.index("right_shoulder"), :])
+
+
+def _hip_centre(m: HumanMotion, points: np.ndarray) -> np.ndarray:
+  return 0.5 * (points[..., m.index("left_hip"), :] + points[..., m.index("right_hip"), :])
+
+
+def build_targets(human: HumanMotion, robot: RobotPoints) -> Targets:
+  """Scaled, ground-aligned targets for `robot` from a human clip (already at the output rate)."""
+  h, r = human, robot.rest_points
+  p = h.positions
+  rest = h.rest_positions
+
+  def seg(points: np.ndarray, a: str, b: str) -> np.ndarray:
+    return points[..., h.index(b), :] - points[..., h.index(a), :]
+
+  def length(a: str, b: str) -> float:
+    return float(np.linalg.norm(seg(rest, a, b)))
+
+  def robot_length(a: str, b: str) -> float:
+    return float(np.linalg.norm(r[b] - r[a]))
+
+  robot_hips = 0.5 * (r["left_hip"] + r["right_hip"])
+  robot_top = 0.5 * (r["left_shoulder"] + r["right_shoulder"])
+  leg_h = np.mean([length(f"{s}_hip", f"{s}_knee") + length(f"{s}_knee", f"{s}_ankle") for s in SIDES])
+  leg_r = np.mean(
+    [robot_length(f"{s}_hip", f"{s}_knee") + robot_length(f"{s}_knee", f"{s}_ankle") for s in SIDES]
+  )
+  scales = {"leg": float(leg_r / leg_h)}
+  trunk_h = float(np.linalg.norm(_trunk_top(h, rest) - _hip_centre(h, rest)))
+  scales["trunk"] = float(np.linalg.norm(robot_top - robot_hips) / trunk_h)
+
+  hip_centre = _hip_centre(h, p) * scales["leg"]
+  pelvis_frame = body_frame(seg(p, "right_hip", "left_hip"), _trunk_top(h, p) - _hip_centre(h, p))
+  torso_frame = body_frame(
+    seg(p, "right_shoulder", "left_shoulder"), _trunk_top(h, p) - _hip_centre(h, p)
+  )
+  top = hip_centre + scales["trunk"] * (_trunk_top(h, p) - _hip_centre(h, p))
+  out: dict[str, np.ndarray] = {"pelvis": hip_centre + pelvis_frame @ (r["pelvis"] - robot_hips)}
+
+  def limb(chain: tuple[str, ...], start: np.ndarray) -> None:
+    out[chain[0]] = start
+    for a, b in zip(chain[:-1], chain[1:], strict=True):
+      if not h.has(b):
+        continue
+      ratio = robot_length(a, b) / max(length(a, b), 1e-6)
+      scales[b.split("_", 1)[1]] = ratio
+      out[b] = out[a] + ratio * seg(p, a, b)
+
+  for s in SIDES:
+    limb((f"{s}_hip", f"{s}_knee", f"{s}_ankle"), hip_centre + pelvis_frame @ (r[f"{s}_hip"] - robot_hips))
+    limb(
+      (f"{s}_shoulder", f"{s}_elbow", f"{s}_wrist", f"{s}_hand"),
+      top + torso_frame @ (r[f"{s}_shoulder"] - robot_top),
+    )
+    if f"{s}_hand" not in out:
+      # No hand joint in the source: continue the forearm by the robot's hand length.
+      forearm = _unit(seg(p, f"{s}_elbow", f"{s}_wrist"))
+      out[f"{s}_hand"] = out[f"{s}_wrist"] + robot_length(f"{s}_wrist", f"{s}_hand") * forearm
+  head_ratio = np.linalg.norm(r["head"] - robot_top) / max(
+    float(np.linalg.norm(rest[h.index("head")] - _trunk_top(h, rest))), 1e-6
+  )
+  out["head"] = top + head_ratio * (p[:, h.index("head")] - _trunk_top(h, p))
+  points = np.stack([out[role] for role in KEY_POINT_ROLES], axis=1)
+
+  # Stance: a slow foot near the lowest height it reaches within about a second (captures drift
+  # by centimetres in height over a walk, so a clip-wide threshold misses whole steps).
+  ankles = points[:, [KEY_POINT_ROLES.index(f"{s}_ankle") for s in SIDES]]
+  speed = np.zeros(ankles.shape[:2])
+  speed[1:] = np.linalg.norm(np.diff(ankles, axis=0), axis=-1) * h.fps
+  speed[0] = speed[1]
+  window = max(1, int(round(h.fps)))
+  local_low = minimum_filter1d(ankles[..., 2].min(axis=1), size=2 * window + 1, mode="nearest")
+  contact = (ankles[..., 2] < local_low[:, None] + CONTACT_HEIGHT_M) & (speed < CONTACT_SPEED_MPS)
+  # Ground alignment: a smooth vertical shift through the stance ankles, to the robot's ankle height.
+  stance_height = np.mean([robot.rest_sole_height(i) for i in range(2)])
+  frames = np.flatnonzero(contact.any(axis=1))
+  if len(frames):
+    stance_z = np.array([ankles[f, contact[f], 2].mean() for f in frames])
+    ground = np.interp(np.arange(h.num_frames), frames, stance_z)
+    ground = uniform_filter1d(ground, size=window, mode="nearest")
+  else:
+    ground = np.full(h.num_frames, np.percentile(ankles[..., 2], 2))
+  shift = stance_height - ground
+  points = points + shift[:, None, None] * np.array([0.0, 0.0, 1.0])
+
+  hand_frames = np.empty((h.num_frames, 2, 3, 3))
+  for i, s in enumerate(SIDES):
+    end = f"{s}_hand" if h.has(f"{s}_hand") else f"{s}_wrist"
+    start = f"{s}_wrist" if end.endswith("hand") else f"{s}_elbow"
+    rest_frame = hand_rest_frame(seg(rest, start, end), s)
+    wrist_rot = Rotation.from_quat(h.rotations[:, h.index(f"{s}_wrist")][:, [1, 2, 3, 0]])
+    hand_frames[:, i] = wrist_rot.as_matrix() @ rest_frame
+
+  toe_directions = np.zeros((h.num_frames, 2, 2))
+  for i, s in enumerate(SIDES):
+    if h.has(f"{s}_toe"):
+      d = seg(p, f"{s}_ankle", f"{s}_toe")[:, :2]
+      norm = np.linalg.norm(d, axis=-1, keepdims=True)
+      toe_directions[:, i] = np.where(norm > 0.02, d / np.maximum(norm, 1e-9), 0.0)
+  return Targets(
+    points=points,
+    hand_frames=hand_frames,
+    toe_directions=toe_directions,
+    contact=contact,
+    pelvis_frames=pelvis_frame,
+    scales=scales,
+    ground_shift_m=shift,
+  )
