@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import warnings
 from dataclasses import dataclass
@@ -127,8 +128,54 @@ class Robots:
     self.command.run()
 
 
-# Top-level subcommands; later stages (retarget, dataset, train, eval, export, teleop) add theirs.
-COMMANDS: dict[str, type] = {"robots": Robots}
+@dataclass
+class Retarget:
+  """Retarget human motion files (BVH, AMASS npz) to a robot: one RobotClip npz per file.
+
+  Folders are walked; valid outputs are skipped (rerun to resume); a bad file is reported and the
+  batch goes on; the exit status is 1 if any file failed. A summary table is printed and saved as
+  OUT/summary.json.
+  """
+
+  inputs: tyro.conf.Positional[tuple[str, ...]]
+  out: str
+  """Output folder."""
+  robot: str = "oli"
+  workers: int = 0
+  """Processes; 0 = one per CPU core."""
+  shard: str = "0/1"
+  """I/N: take every N-th file starting at I (sorted order), to split a corpus across machines."""
+  mapping: str | None = None
+  """YAML skeleton mapping for BVH files that match no preset (see cwi.motion.presets)."""
+  body_models: str | None = None
+  """Folder with SMPL-H/SMPL-X model files for AMASS (approximate skeleton without it)."""
+  fps: float = 50.0
+  quiet: bool = False
+  """No progress bar."""
+
+  def run(self) -> int:
+    from pathlib import Path
+
+    from cwi.retarget.batch import find_jobs, format_summary, parse_shard, run_batch, write_summary
+
+    get_robot(self.robot)  # Unknown robots fail before any work starts.
+    index, count = parse_shard(self.shard)
+    out = Path(self.out)
+    jobs = find_jobs(self.inputs, out)[index::count]
+    if not jobs:
+      print("error: no .bvh or .npz files in the inputs", file=sys.stderr)
+      return 2
+    workers = self.workers or os.cpu_count() or 1
+    results = list(
+      run_batch(jobs, self.robot, workers, self.fps, self.mapping, self.body_models, not self.quiet)
+    )
+    print(format_summary(results))
+    write_summary(out, results, {"robot": self.robot, "fps": self.fps})
+    return 1 if any(r.status == "failed" for r in results) else 0
+
+
+# Top-level subcommands; later stages (dataset, train, eval, export, teleop) add theirs.
+COMMANDS: dict[str, type] = {"robots": Robots, "retarget": Retarget}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -136,11 +183,14 @@ def main(argv: list[str] | None = None) -> int:
     COMMANDS, args=argv, config=(tyro.conf.OmitSubcommandPrefixes,), prog="cwi"
   )
   try:
-    cmd.run()
+    code = cmd.run()
   except KeyError as err:
     print(f"error: {err.args[0]}", file=sys.stderr)
     return 2
-  return 0
+  except (ValueError, FileNotFoundError) as err:
+    print(f"error: {err}", file=sys.stderr)
+    return 2
+  return int(code or 0)
 
 
 if __name__ == "__main__":

@@ -111,7 +111,9 @@ class HumanMotion:
     try:
       return self.joint_names.index(joint)
     except ValueError:
-      raise KeyError(f"{self.name}: no joint '{joint}' (has {', '.join(self.joint_names)})") from None
+      raise KeyError(
+        f"{self.name}: no joint '{joint}' (has {', '.join(self.joint_names)})"
+      ) from None
 
   def has(self, joint: str) -> bool:
     return joint in self.joint_names

@@ -315,7 +315,9 @@ def human_motion_from_bvh(clip: BvhClip, mapping: SkeletonMapping | None = None)
     try:
       scale, unit = detect_unit_scale(float(np.mean(legs)))
     except ValueError:
-      raise MotionFormatError(f"{where}: skeleton: legs have zero length in the rest pose") from None
+      raise MotionFormatError(
+        f"{where}: skeleton: legs have zero length in the rest pose"
+      ) from None
 
   # World up from the motion (head above the feet), rest frame from the rest pose: they differ for
   # exporters whose zero pose lies down and whose root rotation stands the body up.

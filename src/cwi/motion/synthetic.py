@@ -299,10 +299,10 @@ def _pose_arm(
 def _hanging_arm(
   side: str, flexion: np.ndarray, elbow: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-  """Local shoulder and elbow rotations of an arm hanging ~10° out from the body, flexed forward
+  """Local shoulder and elbow rotations of an arm hanging ~6° out from the body, flexed forward
   by `flexion` (rad, about the chest's lateral axis) with elbow bend `elbow` (rad)."""
   sign = _SIDE_SIGN[side]
-  shoulder = _ry(-flexion) @ _rx(-sign * math.radians(80.0))
+  shoulder = _ry(-flexion) @ _rx(-sign * math.radians(84.0))
   return shoulder, _axis_angle(_ELBOW_AXIS[side], elbow)
 
 
@@ -430,7 +430,7 @@ def walk(
   with bob, sway, list and pelvic rotation; feet alternate with planted, non-sliding stance feet
   (heel-off about the planted toe when walking forward), swing feet clear the ground, arms swing
   opposite to the legs. `step_frequency` is steps per second (both feet; default from speed and
-  height, ~1.8 at 1.2 m/s). Starts facing +X at the origin, mid-stride at a seed-drawn phase."""
+  height, ~1.9 at 1.2 m/s). Starts facing +X at the origin, mid-stride at a seed-drawn phase."""
   _check_seed(seed)
   sk = human_skeleton(height_m)
   scale = height_m / DEFAULT_HEIGHT_M
@@ -475,7 +475,7 @@ def walk(
   # side drops), forward lean, and a lean into turns.
   fwd = float(np.clip(speed_mps / 1.3, -1.0, 1.0))
   pelvic_yaw = -math.radians(5.0) * fwd * np.cos(2 * math.pi * u_left)
-  pelvic_list = math.radians(4.0) * min(speed / 1.0, 1.0) * np.sin(2 * math.pi * (u_left - 0.05))
+  pelvic_list = math.radians(4.0) * min(speed, 1.0) * np.sin(2 * math.pi * (u_left - 0.05))
   turn_lean = -0.5 * math.atan(speed_mps * yaw_rate / _GRAVITY)
   pelvis_rot = (
     _rz(heading + pelvic_yaw) @ _ry(np.full_like(t, 0.6 * lean)) @ _rx(pelvic_list + turn_lean)
@@ -495,10 +495,10 @@ def walk(
   rig.set("neck", _rz(0.4 * pelvic_yaw) @ _ry(np.full_like(t, -0.7 * lean)) @ _rx(-turn_lean))
 
   # Arms swing opposite to the legs: the right arm is forward when the left foot lands.
-  amplitude = arm_gain * float(np.clip(0.3 * speed_mps, -0.35, 0.35))
+  amplitude = arm_gain * float(np.clip(0.22 * speed_mps, -0.3, 0.3))
   swing = amplitude * np.cos(2 * math.pi * (u_left - 0.03))
-  for side, flexion in (("left", 0.05 - swing), ("right", 0.05 + swing)):
-    shoulder, elbow = _hanging_arm(side, flexion, 0.3 + 0.5 * np.maximum(flexion, 0.0))
+  for side, flexion in (("left", -0.03 - swing), ("right", -0.03 + swing)):
+    shoulder, elbow = _hanging_arm(side, flexion, 0.35 + 0.6 * np.maximum(flexion, 0.0))
     rig.set(f"{side}_shoulder", shoulder)
     rig.set(f"{side}_elbow", elbow)
 
@@ -628,11 +628,10 @@ def squat(
   # solve phi for the hip height (monotonic in phi) by bisection, then the hip sits that far
   # behind the ankle. The pelvis tilt is drawn from phi, so iterate on the hip offset it causes.
   hip_offset = sk.rest("left_hip") - sk.rest("pelvis")
-  lo, hi = np.zeros_like(t), np.full_like(t, math.radians(120.0))
   pitch = np.zeros_like(t)
   for _ in range(3):
     hip_z = pelvis_z + (_ry(pitch) @ hip_offset)[:, 2] - sk.rest("left_ankle")[2]
-    in_plane = np.sqrt(np.maximum(hip_z**2 + spread**2, 0.0))
+    in_plane = np.sqrt(hip_z**2 + spread**2)
     lo, hi = np.zeros_like(t), np.full_like(t, math.radians(120.0))
     for _ in range(50):
       mid = 0.5 * (lo + hi)
@@ -681,19 +680,31 @@ _GESTURES = ("wave", "reach", "circles", "clap", "torso")
 
 @dataclass
 class _Channels:
-  """What the gestures drive, summed over gestures weighted by their envelopes (at most one
-  gesture is active at a time, so the sums are convex blends with the neutral pose)."""
+  """What the gestures drive. Gestures never overlap in time, so each arm follows at most one
+  gesture's target at a time, blended in from the neutral pose by that gesture's envelope;
+  torso and head angles are envelope-weighted sums."""
 
-  wrist_dir: dict[str, np.ndarray]
-  """Per side (T, 3): direction shoulder -> wrist target, chest frame, as offset from neutral."""
-  wrist_dist: dict[str, np.ndarray]
-  """Per side (T,): distance shoulder -> wrist target, as offset from neutral."""
+  wrist_target: dict[str, np.ndarray]
+  """Per side (T, 3): the active gesture's wrist target minus the shoulder, chest frame."""
+  wrist_weight: dict[str, np.ndarray]
+  """Per side (T,): how far the arm is blended from neutral toward `wrist_target`, 0 to 1."""
   wrist_angles: dict[str, np.ndarray]
   """Per side (T, 2): wrist flexion and deviation (rad)."""
   torso: np.ndarray
   """(T, 3): torso yaw, forward bend, side bend (rad), split between spine and chest."""
   head: np.ndarray
   """(T, 2): head yaw and pitch (rad)."""
+
+
+def _slerp_dirs(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
+  """Unit directions turned from `a` toward `b` (T, 3) by the fraction `w` (T,) of their angle,
+  at a steady angular rate (a normalised lerp would whip through the middle of wide turns)."""
+  angle = np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0))
+  small = angle < 1e-6
+  sin = np.where(small, 1.0, np.sin(angle))
+  wa = np.where(small, 1.0 - w, np.sin((1.0 - w) * angle) / sin)
+  wb = np.where(small, w, np.sin(w * angle) / sin)
+  return _unit(wa[:, None] * a + wb[:, None] * b)
 
 
 def _gesture(
@@ -740,8 +751,8 @@ def _gesture(
       torso[:, 0] += 0.3 * sign * azimuth / len(sides)
       torso[:, 1] += max(0.0, -0.5 * elevation) / len(sides)  # bend toward low targets
   elif kind == "circles":
-    cone = math.radians(rng.uniform(15.0, 30.0))
-    turns = 2 * math.pi * rng.uniform(0.6, 1.2) * rng.choice([-1.0, 1.0]) * tau
+    cone = math.radians(rng.uniform(15.0, 25.0))
+    turns = 2 * math.pi * rng.uniform(0.5, 0.9) * rng.choice([-1.0, 1.0]) * tau
     for side in SIDES:
       sign = _SIDE_SIGN[side]
       axis = np.array([math.sin(0.2), sign * math.cos(0.2), 0.0])  # out to the side, a bit forward
@@ -798,11 +809,12 @@ def upper_body(
   t = _times(duration_s, fps)
   arm = sk.bone("left_shoulder", "left_elbow") + sk.bone("left_elbow", "left_wrist")
 
-  neutral_dir = {side: _unit(np.array([0.1, _SIDE_SIGN[side] * 0.15, -1.0])) for side in SIDES}
-  neutral_dist = 0.97 * arm
+  neutral = {
+    side: 0.97 * arm * _unit(np.array([0.12, _SIDE_SIGN[side] * 0.05, -1.0])) for side in SIDES
+  }
   channels = _Channels(
-    wrist_dir={side: np.zeros((len(t), 3)) for side in SIDES},
-    wrist_dist={side: np.zeros(len(t)) for side in SIDES},
+    wrist_target={side: np.tile(neutral[side], (len(t), 1)) for side in SIDES},
+    wrist_weight={side: np.zeros(len(t)) for side in SIDES},
     wrist_angles={side: np.zeros((len(t), 2)) for side in SIDES},
     torso=np.zeros((len(t), 3)),
     head=np.zeros((len(t), 2)),
@@ -811,19 +823,17 @@ def upper_body(
   start = rng.uniform(0.2, 0.8)
   while start < t[-1]:
     kind = str(rng.choice(gestures))
-    length, ramp = rng.uniform(2.0, 4.0), rng.uniform(0.4, 0.7)
+    # Ramps of about a second: a hand travels up to ~0.8 m from hanging into a gesture, which at
+    # human speeds (peak ~1.5 m/s) takes that long.
+    length, ramp = rng.uniform(3.0, 5.0), rng.uniform(0.8, 1.2)
     tau = t - start
     envelope = _smoothstep(tau / ramp) * _smoothstep((length - tau) / ramp)
     targets, angles, torso, head = _gesture(kind, tau, rng, sk)
     for side in SIDES:
       if side in targets:
-        # Blend direction and distance separately so a blended wrist never cuts in near the
-        # shoulder (which would fold the elbow past its range).
-        dist = np.linalg.norm(targets[side], axis=-1)
-        channels.wrist_dir[side] += envelope[:, None] * (
-          targets[side] / dist[:, None] - neutral_dir[side]
-        )
-        channels.wrist_dist[side] += envelope * (dist - neutral_dist)
+        active = envelope > 0
+        channels.wrist_target[side][active] = targets[side][active]
+        channels.wrist_weight[side][active] = envelope[active]
         channels.wrist_angles[side] += envelope[:, None] * angles[side]
     channels.torso += envelope[:, None] * torso
     channels.head += envelope[:, None] * head
@@ -855,12 +865,18 @@ def upper_body(
   positions, rotations = rig.fk()
   for side in SIDES:
     sign = _SIDE_SIGN[side]
-    offset = _unit(neutral_dir[side] + channels.wrist_dir[side])
-    offset *= (neutral_dist + channels.wrist_dist[side])[:, None]
+    # Direction and distance blend separately, so a wrist moving from hanging to overhead swings
+    # around the shoulder instead of cutting in next to it (which would fold the elbow shut).
+    target, weight = channels.wrist_target[side], channels.wrist_weight[side]
+    neutral_dir = np.broadcast_to(_unit(neutral[side]), target.shape)
+    dist = np.linalg.norm(neutral[side]) * (1 - weight) + np.linalg.norm(target, axis=-1) * weight
+    offset = _slerp_dirs(neutral_dir, _unit(target), weight) * dist[:, None]
     collar_rot = rotations[:, sk.index(f"{side}_collar")]
     shoulder = positions[:, sk.index(f"{side}_shoulder")]
-    # Elbows point out, back and down, as people hold them.
-    pole = collar_rot @ np.array([-0.4, sign * 0.5, -0.75])
+    # Elbows point back for a hanging arm and down/out for a raised one, as people hold them. The
+    # pole is the one direction an arm must never point along (the elbow would flip about it):
+    # mostly down, so that direction's opposite is nearly straight up, which no gesture reaches.
+    pole = collar_rot @ np.array([-0.3, sign * 0.15, -1.0])
     wrist = shoulder + np.einsum("tab,tb->ta", collar_rot, offset)
     flex, deviation = channels.wrist_angles[side].T
     _pose_arm(
@@ -946,7 +962,7 @@ def synthetic_corpus(
     clips.append(named(motion, i))
   for i in range(num_squat):
     period = rng.uniform(2.5, 4.0)
-    depth = rng.uniform(0.2, 0.45)
+    depth = rng.uniform(0.2, 0.4)
     clips.append(named(squat(period * rng.integers(2, 4), depth, period, child_seed(), fps), i))
   for i in range(num_upper):
     clips.append(named(upper_body(rng.uniform(10.0, 15.0), child_seed(), fps), i))

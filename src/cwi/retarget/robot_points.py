@@ -69,7 +69,15 @@ class RobotPoints:
       **{k: v for k, v in spec.upper_key_bodies.items() if not k.endswith("_hand")},
       "head": spec.head_body,
     }
-    points: dict[str, _Point] = {r: _Point(kin.body_index(b), np.zeros(3)) for r, b in bodies.items()}
+    # Hips and shoulders are matched at the limb's root (the first body below the trunk): the
+    # human joint centre is fixed on the pelvis/torso, while e.g. a hip-roll link moves with the
+    # hip-pitch joint before it.
+    for part in ("hip", "shoulder"):
+      left, right = bodies[f"left_{part}"], bodies[f"right_{part}"]
+      bodies[f"left_{part}"], bodies[f"right_{part}"] = self._limb_roots(left, right)
+    points: dict[str, _Point] = {
+      r: _Point(kin.body_index(b), np.zeros(3)) for r, b in bodies.items()
+    }
     for frame in spec.hand_frames:
       site = self.model.site(frame.site)
       points[f"{frame.side}_hand"] = _Point(int(site.bodyid[0]) - 1, site.pos.copy())
@@ -82,11 +90,28 @@ class RobotPoints:
     """Per side, (4, 3) heel-right, heel-left, toe-right, toe-left corners in the foot frame."""
     self.hand_alignment = tuple(self._hand_alignment(s) for s in SIDES)
 
+  def _limb_roots(self, left: str, right: str) -> tuple[str, str]:
+    """The children of the two bodies' nearest common ancestor on the way to each of them."""
+    m = self.model
+
+    def chain(name: str) -> list[int]:
+      b, out = m.body(name).id, []
+      while b > 0:
+        out.append(b)
+        b = int(m.body_parentid[b])
+      return out[::-1]
+
+    a, b = chain(left), chain(right)
+    depth = next(i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y)
+    return m.body(a[depth]).name, m.body(b[depth]).name
+
   # Rest geometry (zero pose).
 
   def rest_point(self, role: str) -> np.ndarray:
     p = self.key_points[KEY_POINT_ROLES.index(role)]
-    return self._rest_data.xpos[p.body + 1] + self._rest_data.xmat[p.body + 1].reshape(3, 3) @ p.offset
+    return (
+      self._rest_data.xpos[p.body + 1] + self._rest_data.xmat[p.body + 1].reshape(3, 3) @ p.offset
+    )
 
   @cached_property
   def rest_points(self) -> dict[str, np.ndarray]:
@@ -95,9 +120,10 @@ class RobotPoints:
   def rest_sole_height(self, side_index: int) -> float:
     """Height of the ankle key body above its sole at the zero pose."""
     foot = self.foot_bodies[side_index] + 1
-    corners = self._rest_data.xpos[foot] + self.sole_corners[side_index] @ self._rest_data.xmat[
-      foot
-    ].reshape(3, 3).T
+    corners = (
+      self._rest_data.xpos[foot]
+      + self.sole_corners[side_index] @ self._rest_data.xmat[foot].reshape(3, 3).T
+    )
     return float(self._rest_data.xpos[foot][2] - corners[:, 2].mean())
 
   def _sole_corners(self, foot_body: str) -> np.ndarray:
@@ -109,12 +135,18 @@ class RobotPoints:
         continue
       size, kind = m.geom_size[g], m.geom_type[g]
       if kind == mujoco.mjtGeom.mjGEOM_BOX:
-        local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * size
+        local = (
+          np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * size
+        )
       elif kind in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE):
-        ends = [np.zeros(3)] if kind == mujoco.mjtGeom.mjGEOM_SPHERE else [
-          np.array([0, 0, -size[1]]),
-          np.array([0, 0, size[1]]),
-        ]
+        ends = (
+          [np.zeros(3)]
+          if kind == mujoco.mjtGeom.mjGEOM_SPHERE
+          else [
+            np.array([0, 0, -size[1]]),
+            np.array([0, 0, size[1]]),
+          ]
+        )
         rot = d.geom_xmat[g].reshape(3, 3)
         # Lowest point of a sphere/capsule end: straight down in the world, back in geom axes.
         local = np.array([e + rot.T @ np.array([0, 0, -size[0]]) for e in ends])

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
+from scipy.ndimage import maximum_filter1d, uniform_filter1d
 from scipy.spatial.transform import Rotation
 
 from cwi.motion.human import SIDES
@@ -23,6 +24,7 @@ from cwi.retarget.robot_points import KEY_POINT_ROLES, RobotPoints
 from cwi.retarget.targets import Targets
 
 LIMIT_MARGIN_RAD = 1e-6
+LIFT_HALF_WIDTH_FRAMES = 5
 """Joint angles are kept this far inside the model's range (float round-off on save)."""
 
 
@@ -44,6 +46,9 @@ class RetargetWeights:
   )
   hand_orientation: float = 0.15
   """Per radian: a hand keypoint 0.1 m from the hand frame moves 0.1 m per radian."""
+  base_orientation: float = 0.3
+  """Per radian, towards the human pelvis orientation: the base frame is the frame every
+  upper-body feature is expressed in, so it must follow the pelvis, not just fit the hips."""
   sole_contact: float = 5.0
   ground_penetration: float = 10.0
   skating: float = 5.0
@@ -185,6 +190,12 @@ class Retargeter:
     hand_jac[..., 6:] = (axes[:, None] * self.mask[hands][None, :, :, None]).transpose(0, 1, 3, 2)
     rows_r.append(w.hand_orientation * err.reshape(t, -1))
     rows_j.append(w.hand_orientation * hand_jac.reshape(t, -1, self.n))
+    # Base orientation.
+    base_err = _rotvec(targets.pelvis_frames @ np.swapaxes(root_rot, -1, -2))
+    base_jac = np.zeros((t, 3, self.n))
+    base_jac[:, :, 3:6] = np.eye(3)
+    rows_r.append(w.base_orientation * base_err)
+    rows_j.append(w.base_orientation * base_jac)
     # Sole corners: on the ground in stance, never below it.
     corner_z = points[:, self.corner_index, 2]
     contact = targets.contact[:, :, None]
@@ -297,7 +308,28 @@ class Retargeter:
       damping = max(damping / 3.0, 1e-9)
       if improvement < self.settings.tolerance:
         break
-    return Solution(state[0], state[1], state[2], iterations, history)
+    root_pos = self._lift_out_of_ground(state)
+    return Solution(root_pos, state[1], state[2], iterations, history)
+
+  def _lift_out_of_ground(self, state) -> np.ndarray:
+    """Raise the base by a smooth envelope of what the soles still sink below the ground.
+
+    The penetration penalty leaves millimetres where key points pull a foot down; this makes
+    "no sole corner below z = 0" exact without a kink: a max-filter then a box filter of the same
+    width never drops below the per-frame depth.
+    """
+    root_pos, root_rot, q = state
+    _, _, points, _, _ = self._evaluate(root_pos, root_rot, q)
+    depth = np.maximum(0.0, -points[:, self.corner_index, 2].min(axis=(1, 2)))
+    if not depth.any():
+      return root_pos
+    width = 2 * LIFT_HALF_WIDTH_FRAMES + 1
+    envelope = uniform_filter1d(
+      maximum_filter1d(depth, width, mode="nearest"), width, mode="nearest"
+    )
+    lifted = root_pos.copy()
+    lifted[:, 2] += np.maximum(envelope, depth) + 1e-6
+    return lifted
 
   def _apply(self, state, step: np.ndarray):
     root_pos, root_rot, q = state

@@ -2,8 +2,8 @@
 
 Scaling is per segment, fitted from the two rest poses. Limb bones (thigh, shank, upper arm,
 forearm, hand) keep the human's direction at every frame and take the robot's length. The rigid
-parts (pelvis: hip centre -> hips and base; torso: shoulder centre -> shoulders) take the robot's
-own offsets, turned by the human's pelvis and torso frames. The hip centre moves like the human's,
+parts (pelvis: hip centre -> hips and base; torso: shoulder centre -> shoulders, head) take the robot's
+own offsets, turned by the human's pelvis rotation and torso frame. The hip centre moves like the human's,
 scaled by the leg-length ratio (so strides and squat depths fit the robot's legs); the shoulder
 centre hangs from it along the human's trunk, scaled by the trunk-length ratio.
 
@@ -45,7 +45,8 @@ class Targets:
   contact: np.ndarray
   """(T, 2) bool, flat-foot stance of the left and right foot."""
   pelvis_frames: np.ndarray
-  """(T, 3, 3) human pelvis frame (columns forward, left, up), for the initial guess."""
+  """(T, 3, 3) human pelvis orientation relative to the rest pose: the base orientation aimed for
+  (initial guess of the solver)."""
   scales: dict[str, float]
   ground_shift_m: np.ndarray
   """(T,) vertical shift applied to the scaled targets."""
@@ -65,14 +66,17 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def body_frame(left: np.ndarray, up: np.ndarray) -> np.ndarray:
-  """(..., 3, 3) frames with columns forward, left, up from a left vector and an up vector."""
-  z = _unit(up)
-  y = _unit(left - z * np.sum(left * z, axis=-1, keepdims=True))
+  """(..., 3, 3) frames, columns forward, left, up: left exactly along `left`, up made
+  perpendicular to it (the shoulder line is rigid on the torso; the trunk direction is not)."""
+  y = _unit(left)
+  z = _unit(up - y * np.sum(up * y, axis=-1, keepdims=True))
   return np.stack([np.cross(y, z), y, z], axis=-1)
 
 
 def _trunk_top(m: HumanMotion, points: np.ndarray) -> np.ndarray:
-  return 0.5 * (points[..., m.index("left_shoulder"), :] + points[..., m.index("right_shoulder"), :])
+  return 0.5 * (
+    points[..., m.index("left_shoulder"), :] + points[..., m.index("right_shoulder"), :]
+  )
 
 
 def _hip_centre(m: HumanMotion, points: np.ndarray) -> np.ndarray:
@@ -96,7 +100,9 @@ def build_targets(human: HumanMotion, robot: RobotPoints) -> Targets:
 
   robot_hips = 0.5 * (r["left_hip"] + r["right_hip"])
   robot_top = 0.5 * (r["left_shoulder"] + r["right_shoulder"])
-  leg_h = np.mean([length(f"{s}_hip", f"{s}_knee") + length(f"{s}_knee", f"{s}_ankle") for s in SIDES])
+  leg_h = np.mean(
+    [length(f"{s}_hip", f"{s}_knee") + length(f"{s}_knee", f"{s}_ankle") for s in SIDES]
+  )
   leg_r = np.mean(
     [robot_length(f"{s}_hip", f"{s}_knee") + robot_length(f"{s}_knee", f"{s}_ankle") for s in SIDES]
   )
@@ -105,11 +111,19 @@ def build_targets(human: HumanMotion, robot: RobotPoints) -> Targets:
   scales["trunk"] = float(np.linalg.norm(robot_top - robot_hips) / trunk_h)
 
   hip_centre = _hip_centre(h, p) * scales["leg"]
-  pelvis_frame = body_frame(seg(p, "right_hip", "left_hip"), _trunk_top(h, p) - _hip_centre(h, p))
-  torso_frame = body_frame(
-    seg(p, "right_shoulder", "left_shoulder"), _trunk_top(h, p) - _hip_centre(h, p)
-  )
-  top = hip_centre + scales["trunk"] * (_trunk_top(h, p) - _hip_centre(h, p))
+  # The rest pose faces +X with Z up (HumanMotion's contract), like the robot's base at its zero
+  # pose, so the pelvis rotation relative to rest is the base orientation to aim for.
+  pelvis_frame = Rotation.from_quat(h.rotations[:, h.index("pelvis")][:, [1, 2, 3, 0]]).as_matrix()
+  # The torso frame comes from geometry (shoulder line, trunk direction), relative to the same
+  # geometric frame of the robot at its zero pose.
+  trunk = _trunk_top(h, p) - _hip_centre(h, p)
+  torso_frame = body_frame(seg(p, "right_shoulder", "left_shoulder"), trunk)
+  robot_torso = body_frame(r["left_shoulder"] - r["right_shoulder"], robot_top - robot_hips)
+  top = hip_centre + scales["trunk"] * trunk
+
+  def on_torso(role: str) -> np.ndarray:
+    return top + torso_frame @ (robot_torso.T @ (r[role] - robot_top))
+
   out: dict[str, np.ndarray] = {"pelvis": hip_centre + pelvis_frame @ (r["pelvis"] - robot_hips)}
 
   def limb(chain: tuple[str, ...], start: np.ndarray) -> None:
@@ -122,19 +136,20 @@ def build_targets(human: HumanMotion, robot: RobotPoints) -> Targets:
       out[b] = out[a] + ratio * seg(p, a, b)
 
   for s in SIDES:
-    limb((f"{s}_hip", f"{s}_knee", f"{s}_ankle"), hip_centre + pelvis_frame @ (r[f"{s}_hip"] - robot_hips))
+    limb(
+      (f"{s}_hip", f"{s}_knee", f"{s}_ankle"),
+      hip_centre + pelvis_frame @ (r[f"{s}_hip"] - robot_hips),
+    )
     limb(
       (f"{s}_shoulder", f"{s}_elbow", f"{s}_wrist", f"{s}_hand"),
-      top + torso_frame @ (r[f"{s}_shoulder"] - robot_top),
+      on_torso(f"{s}_shoulder"),
     )
     if f"{s}_hand" not in out:
       # No hand joint in the source: continue the forearm by the robot's hand length.
       forearm = _unit(seg(p, f"{s}_elbow", f"{s}_wrist"))
       out[f"{s}_hand"] = out[f"{s}_wrist"] + robot_length(f"{s}_wrist", f"{s}_hand") * forearm
-  head_ratio = np.linalg.norm(r["head"] - robot_top) / max(
-    float(np.linalg.norm(rest[h.index("head")] - _trunk_top(h, rest))), 1e-6
-  )
-  out["head"] = top + head_ratio * (p[:, h.index("head")] - _trunk_top(h, p))
+  # The head point rides on the torso (robots without a neck name their torso as `head_body`).
+  out["head"] = on_torso("head")
   points = np.stack([out[role] for role in KEY_POINT_ROLES], axis=1)
 
   # Stance: a slow foot near the lowest height it reaches within about a second (captures drift
@@ -157,6 +172,9 @@ def build_targets(human: HumanMotion, robot: RobotPoints) -> Targets:
     ground = np.full(h.num_frames, np.percentile(ankles[..., 2], 2))
   shift = stance_height - ground
   points = points + shift[:, None, None] * np.array([0.0, 0.0, 1.0])
+  # An ankle below its stance height can only be reached by pushing the sole into the ground.
+  ankle_cols = [KEY_POINT_ROLES.index(f"{s}_ankle") for s in SIDES]
+  points[:, ankle_cols, 2] = np.maximum(points[:, ankle_cols, 2], stance_height)
 
   hand_frames = np.empty((h.num_frames, 2, 3, 3))
   for i, s in enumerate(SIDES):

@@ -90,7 +90,9 @@ class RobotKinematics:
       self._levels.append(
         _Level(
           bodies=torch.tensor([b - 1 for b in level_bodies]),
-          parent_slots=torch.tensor([self._slot[int(model.body_parentid[b])][1] for b in level_bodies]),
+          parent_slots=torch.tensor(
+            [self._slot[int(model.body_parentid[b])][1] for b in level_bodies]
+          ),
           offset_pos=torch.tensor(model.body_pos[level_bodies], dtype=dtype),
           offset_rot=torch.tensor(rots.reshape(-1, 3, 3), dtype=dtype),
           joint_index=torch.tensor(joints),
