@@ -25,6 +25,9 @@ from cwi.retarget.targets import Targets
 
 LIMIT_MARGIN_RAD = 1e-6
 LIFT_HALF_WIDTH_FRAMES = 5
+POLISH_PENETRATION_M = 0.002
+POLISH_PENETRATION_GAIN = 30.0
+POLISH_ITERATIONS = 3
 """Joint angles are kept this far inside the model's range (float round-off on save)."""
 
 
@@ -50,7 +53,7 @@ class RetargetWeights:
   """Per radian, towards the human pelvis orientation: the base frame is the frame every
   upper-body feature is expressed in, so it must follow the pelvis, not just fit the hips."""
   sole_contact: float = 5.0
-  ground_penetration: float = 10.0
+  ground_penetration: float = 30.0
   skating: float = 5.0
   foot_heading: float = 0.5
   joint_prior: float = 0.02
@@ -119,6 +122,7 @@ class Retargeter:
       offsets += [*corners, corners[2:].mean(axis=0)]
     self.point_body = np.array(bodies)
     self.point_offset = np.array(offsets)
+    self.pair_point, self.pair_joint = np.nonzero(self.mask[self.point_body])
     self.num_key = len(robot.key_points)
     self.corner_index = np.array([[self.num_key + 5 * s + c for c in range(4)] for s in range(2)])
     self.toe_index = np.array([self.num_key + 5 * s + 4 for s in range(2)])
@@ -135,6 +139,9 @@ class Retargeter:
       ]
     )
     self.key_weights = np.array([self.weights.key_points[r] for r in KEY_POINT_ROLES])
+    self.diag_weight = np.concatenate(
+      [np.zeros(3), np.full(3, self.weights.base_orientation), np.full(self.nq, self.weights.joint_prior)]
+    )
 
   # Model evaluation.
 
@@ -150,17 +157,18 @@ class Retargeter:
     return body_pos, body_rot, points, axes, anchors
 
   def _point_jacobian(self, points, root_pos, axes, anchors) -> np.ndarray:
+    """(T, P, 3, n) d point / d unknowns: base translation, base rotation, ancestor hinges only."""
     t, p = points.shape[:2]
     jac = np.zeros((t, p, 3, self.n))
     jac[..., :3] = np.eye(3)
     jac[..., 3:6] = -_skew(points - root_pos[:, None])
-    lever = points[:, :, None] - anchors[:, None]
-    ax = axes[:, None]
-    mask = self.mask[self.point_body][None]
-    # axis x lever, written out (np.cross is several times slower on these shapes).
-    jac[:, :, 0, 6:] = (ax[..., 1] * lever[..., 2] - ax[..., 2] * lever[..., 1]) * mask
-    jac[:, :, 1, 6:] = (ax[..., 2] * lever[..., 0] - ax[..., 0] * lever[..., 2]) * mask
-    jac[:, :, 2, 6:] = (ax[..., 0] * lever[..., 1] - ax[..., 1] * lever[..., 0]) * mask
+    # axis x (point - anchor) for the (point, joint) pairs where the joint moves the point; a
+    # humanoid point has 6-10 ancestor joints of 31, so this is a quarter of the dense product.
+    pi, ji = self.pair_point, self.pair_joint
+    ax = axes[:, ji]
+    lever = points[:, pi] - anchors[:, ji]
+    # Mixed basic/advanced indexing puts the pair axis first.
+    jac[:, pi, :, 6 + ji] = np.swapaxes(np.cross(ax, lever), 0, 1)
     return jac
 
   def _hand_frames(self, body_rot):
@@ -169,8 +177,9 @@ class Retargeter:
 
   # Residuals.
 
-  def _frame_terms(self, targets: Targets, state):
+  def _frame_terms(self, targets: Targets, state, penetration: float | None = None):
     """Per-frame residuals r (T, m) and Jacobians of the modelled quantity (T, m, n)."""
+    penetration = self.weights.ground_penetration if penetration is None else penetration
     root_pos, root_rot, q = state
     w = self.weights
     _, body_rot, points, axes, anchors = self._evaluate(root_pos, root_rot, q)
@@ -190,16 +199,10 @@ class Retargeter:
     hand_jac[..., 6:] = (axes[:, None] * self.mask[hands][None, :, :, None]).transpose(0, 1, 3, 2)
     rows_r.append(w.hand_orientation * err.reshape(t, -1))
     rows_j.append(w.hand_orientation * hand_jac.reshape(t, -1, self.n))
-    # Base orientation.
-    base_err = _rotvec(targets.pelvis_frames @ np.swapaxes(root_rot, -1, -2))
-    base_jac = np.zeros((t, 3, self.n))
-    base_jac[:, :, 3:6] = np.eye(3)
-    rows_r.append(w.base_orientation * base_err)
-    rows_j.append(w.base_orientation * base_jac)
     # Sole corners: on the ground in stance, never below it.
     corner_z = points[:, self.corner_index, 2]
     contact = targets.contact[:, :, None]
-    cw = np.where(contact, w.sole_contact, np.where(corner_z < 0.0, w.ground_penetration, 0.0))
+    cw = np.where(contact, w.sole_contact, np.where(corner_z < 0.0, penetration, 0.0))
     rows_r.append((cw * -corner_z).reshape(t, -1))
     rows_j.append((cw[..., None] * jac[:, self.corner_index, 2]).reshape(t, -1, self.n))
     # Foot heading: the toe-front point ahead of the ankle along the human foot direction.
@@ -210,14 +213,16 @@ class Retargeter:
     rows_r.append((known * (toe_target - toe_xy)).reshape(t, -1))
     toe_jac = jac[:, self.toe_index, :2] - jac[:, self.ankle_index, :2]
     rows_j.append((known[..., None] * toe_jac).reshape(t, -1, self.n))
-    # Weak prior towards q0 (joints the targets leave free, e.g. the head, stay neutral).
-    rows_r.append(w.joint_prior * (self.q0 - q))
-    prior = np.zeros((t, self.nq, self.n))
-    prior[:, np.arange(self.nq), 6 + np.arange(self.nq)] = w.joint_prior
-    rows_j.append(prior)
+    # Terms whose Jacobian is a weighted identity go straight onto the diagonal (`diag_weight`):
+    # the base orientation towards the human pelvis, and a weak prior towards q0 (joints the
+    # targets leave free, e.g. the head, stay neutral).
+    diag = np.zeros((t, self.n))
+    diag[:, 3:6] = _rotvec(targets.pelvis_frames @ np.swapaxes(root_rot, -1, -2))
+    diag[:, 6:] = self.q0 - q
+    r = np.concatenate([*rows_r, self.diag_weight * diag], axis=1)
     centre = points[:, self.corner_index].mean(axis=2)
     centre_jac = jac[:, self.corner_index].mean(axis=2)
-    return np.concatenate(rows_r, 1), np.concatenate(rows_j, 1), centre, centre_jac
+    return r, np.concatenate(rows_j, 1), centre, centre_jac
 
   def _velocities(self, state) -> np.ndarray:
     """(T-1, n) per-frame differences of the unknowns (orientation: relative rotation vector)."""
@@ -254,23 +259,42 @@ class Retargeter:
 
   def solve(self, targets: Targets) -> Solution:
     state = self.initial_state(targets)
+    if len(state[2]) < 3:
+      raise ValueError(f"a clip needs at least 3 frames at the output rate, got {len(state[2])}")
+    settings = self.settings
+    state, history = self._iterate(targets, state, settings.max_iterations, settings.tolerance)
+    iterations = len(history) - 1
+    if self.penetration_depth(state) > POLISH_PENETRATION_M:
+      # The soft penalty leaves a swing foot a few centimetres in the ground where the human's foot
+      # dips (heel strike, capture drift): a few steps with a stiff penalty lift just that foot.
+      stiff = self.weights.ground_penetration * POLISH_PENETRATION_GAIN
+      state, polish = self._iterate(targets, state, POLISH_ITERATIONS, 0.0, stiff)
+      iterations += len(polish) - 1
+    root_pos = self._lift_out_of_ground(state)
+    return Solution(root_pos, state[1], state[2], iterations, history)
+
+  def penetration_depth(self, state) -> float:
+    points = self._evaluate(*state)[2]
+    return float(max(0.0, -points[:, self.corner_index, 2].min()))
+
+  def _iterate(self, targets: Targets, state, max_iterations: int, tolerance: float, penetration=None):
+    """Levenberg-Marquardt steps from `state`; returns the final state and the cost history."""
     t, n = len(state[2]), self.n
-    if t < 3:
-      raise ValueError(f"a clip needs at least 3 frames at the output rate, got {t}")
     w = self.weights
     d1 = _difference_gram(t, order=1)
     d2 = _difference_gram(t, order=2)
     layout = _BandedLayout(t, n)
     damping = self.settings.initial_damping
-    r, jac, centre, centre_jac = self._frame_terms(targets, state)
+    r, jac, centre, centre_jac = self._frame_terms(targets, state, penetration)
     cost = self._total_cost(targets, state, r, centre)
     history = [cost]
-    iterations = 0
-    for iterations in range(1, self.settings.max_iterations + 1):
+    for _ in range(max_iterations):
       # Normal equations, blocks H[t+k, t] for k = 0, 1, 2.
       blocks = [np.zeros((t - k, n, n)) for k in range(3)]
+      rows = jac.shape[1]
       blocks[0] += np.swapaxes(jac, 1, 2) @ jac
-      rhs = np.einsum("tmn,tm->tn", jac, r)
+      blocks[0][:, np.arange(n), np.arange(n)] += self.diag_weight**2
+      rhs = (np.swapaxes(jac, 1, 2) @ r[:, :rows, None])[..., 0] + self.diag_weight * r[:, rows:]
       smooth = [w.velocity**2 * d1[k] + w.acceleration**2 * d2[k] for k in range(3)]
       for k in range(3):
         blocks[k] += smooth[k][:, None, None] * np.eye(n)
@@ -293,7 +317,7 @@ class Retargeter:
       while damping < 1e8:
         step = layout.solve(blocks, rhs, damping)
         trial = self._apply(state, step)
-        r_new, jac_new, centre_new, cj_new = self._frame_terms(targets, trial)
+        r_new, jac_new, centre_new, cj_new = self._frame_terms(targets, trial, penetration)
         new_cost = self._total_cost(targets, trial, r_new, centre_new)
         if new_cost < cost:
           accepted = True
@@ -306,10 +330,9 @@ class Retargeter:
       r, jac, centre, centre_jac = r_new, jac_new, centre_new, cj_new
       history.append(cost)
       damping = max(damping / 3.0, 1e-9)
-      if improvement < self.settings.tolerance:
+      if improvement < tolerance:
         break
-    root_pos = self._lift_out_of_ground(state)
-    return Solution(root_pos, state[1], state[2], iterations, history)
+    return state, history
 
   def _lift_out_of_ground(self, state) -> np.ndarray:
     """Raise the base by a smooth envelope of what the soles still sink below the ground.
