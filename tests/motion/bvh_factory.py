@@ -495,6 +495,9 @@ class HumanBvh:
   """(23, 3) canonical rest positions, metres, in `CANONICAL_JOINTS` order."""
   positions: np.ndarray
   """(T, 23, 3) canonical positions per frame, metres, Z up (ground truth)."""
+  rotations: np.ndarray
+  """(T, 23, 3, 3) global rotation of each canonical joint relative to the rest pose (ground
+  truth; a canonical joint written as an End Site can only follow its parent in the file)."""
   unit_scale: float
   """Metres per file unit."""
   axes: np.ndarray
@@ -611,6 +614,7 @@ def human_bvh(
     joint_of=joint_of,
     rest_positions=np.array([rest_pos[j] for j in CANONICAL_JOINTS]),
     positions=np.stack([truth[j] for j in CANONICAL_JOINTS], axis=1),
+    rotations=np.stack([glob[j] for j in CANONICAL_JOINTS], axis=1),
     unit_scale=u,
     axes=m,
   )

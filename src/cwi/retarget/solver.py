@@ -12,12 +12,12 @@ projected onto the box. Levenberg-Marquardt damping keeps steps that increase th
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.linalg
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from cwi.motion.human import SIDES
 from cwi.retarget.robot_points import KEY_POINT_ROLES, RobotPoints
@@ -25,9 +25,9 @@ from cwi.retarget.targets import Targets
 
 LIMIT_MARGIN_RAD = 1e-6
 LIFT_HALF_WIDTH_FRAMES = 5
-POLISH_PENETRATION_M = 0.002
-POLISH_PENETRATION_GAIN = 30.0
-POLISH_ITERATIONS = 3
+FINE_PENETRATION_GAIN = 10.0
+COARSE_STRIDE = 2
+COARSE_MIN_FRAMES = 20
 """Joint angles are kept this far inside the model's range (float round-off on save)."""
 
 
@@ -262,16 +262,40 @@ class Retargeter:
     if len(state[2]) < 3:
       raise ValueError(f"a clip needs at least 3 frames at the output rate, got {len(state[2])}")
     settings = self.settings
-    state, history = self._iterate(targets, state, settings.max_iterations, settings.tolerance)
-    iterations = len(history) - 1
-    if self.penetration_depth(state) > POLISH_PENETRATION_M:
-      # The soft penalty leaves a swing foot a few centimetres in the ground where the human's foot
-      # dips (heel strike, capture drift): a few steps with a stiff penalty lift just that foot.
-      stiff = self.weights.ground_penetration * POLISH_PENETRATION_GAIN
-      state, polish = self._iterate(targets, state, POLISH_ITERATIONS, 0.0, stiff)
-      iterations += len(polish) - 1
+    iterations = 0
+    stride = COARSE_STRIDE
+    if len(state[2]) >= stride * COARSE_MIN_FRAMES:
+      # Coarse to fine in time: the first, large steps from the q0 guess are taken on every
+      # `stride`-th frame (a quarter of the cost), then the clip is interpolated back to full rate.
+      coarse = self._coarse(stride)
+      sub = slice(0, None, stride)
+      coarse_targets = _subsample_targets(targets, sub)
+      coarse_state = tuple(x[sub] for x in state)
+      coarse_state, history = coarse._iterate(
+        coarse_targets, coarse_state, settings.max_iterations, settings.tolerance
+      )
+      iterations += len(history) - 1
+      state = _upsample_state(coarse_state, stride, len(state[2]), self.lower, self.upper)
+    # At full rate, from a good start, the ground is a stiff penalty: a swing foot the human's
+    # foot dips with (heel strike, capture drift) is lifted, not the whole body later on.
+    stiff = self.weights.ground_penetration * FINE_PENETRATION_GAIN
+    state, history = self._iterate(
+      targets, state, settings.max_iterations, settings.tolerance, stiff
+    )
+    iterations += len(history) - 1
     root_pos = self._lift_out_of_ground(state)
     return Solution(root_pos, state[1], state[2], iterations, history)
+
+  def _coarse(self, stride: int) -> Retargeter:
+    """The same problem on every `stride`-th frame: rate-dependent weights rescaled."""
+    w = self.weights
+    weights = replace(
+      w,
+      velocity=w.velocity / stride,
+      acceleration=w.acceleration / stride**2,
+      skating=w.skating / stride,
+    )
+    return Retargeter(self.robot, weights, self.settings)
 
   def penetration_depth(self, state) -> float:
     points = self._evaluate(*state)[2]
@@ -362,6 +386,27 @@ class Retargeter:
       turn @ root_rot,
       np.clip(q + step[:, 6:], self.lower, self.upper),
     )
+
+
+def _subsample_targets(targets: Targets, frames: slice) -> Targets:
+  per_frame = ("points", "hand_frames", "toe_directions", "contact", "pelvis_frames", "ground_shift_m")
+  return replace(targets, **{name: getattr(targets, name)[frames] for name in per_frame})
+
+
+def _upsample_state(state, stride: int, frames: int, lower: np.ndarray, upper: np.ndarray):
+  """Interpolate a state known on every `stride`-th frame to all `frames` frames."""
+  root_pos, root_rot, q = state
+  known = np.arange(len(q)) * stride
+  wanted = np.arange(frames)
+  last = known[-1]
+  # Past the last coarse frame the pose is held (at most stride - 1 frames).
+  times = np.minimum(wanted, last)
+
+  def lerp(values: np.ndarray) -> np.ndarray:
+    return np.stack([np.interp(times, known, values[:, i]) for i in range(values.shape[1])], 1)
+
+  rot = Slerp(known, Rotation.from_matrix(root_rot))(times).as_matrix()
+  return lerp(root_pos), rot, np.clip(lerp(q), lower, upper)
 
 
 def _difference_gram(t: int, order: int) -> list[np.ndarray]:
