@@ -174,8 +174,104 @@ class Retarget:
     return 1 if any(r.status == "failed" for r in results) else 0
 
 
+@dataclass
+class DatasetBuild:
+  """Build M_u from every clip in CLIPS_DIR, M_l from the walk/squat manifests, and the report.
+
+  OUT gets upper/, lower/walk/, lower/squat/, dataset.json and report.png|json|txt; it is written
+  in a temporary folder and replaces OUT only when complete. A clip file that cannot be used is
+  reported and skipped; the exit status is 1 if any was. Manifest errors stop the build first.
+  """
+
+  clips_dir: tyro.conf.Positional[str]
+  out: str
+  """Output dataset folder."""
+  robot: str = "oli"
+  walk: str | None = None
+  """YAML manifest of the walking clips (M_l walk)."""
+  squat: str | None = None
+  """YAML manifest of the squatting clips (M_l squat)."""
+  workers: int = 1
+  """Processes for the M_u pass; 0 = one per CPU core."""
+
+  def run(self) -> int:
+    from cwi.datasets import build_dataset
+
+    result = build_dataset(
+      self.clips_dir, self.robot, self.out, self.walk, self.squat, workers=self.workers
+    )
+    for _, reason in result.failures:
+      print(f"failed: {reason}", file=sys.stderr)
+    print(f"dataset written to {result.path}")
+    return 1 if result.failures else 0
+
+
+@dataclass
+class DatasetPropose:
+  """Rank clips (best window each) for a walking or squatting library; write a manifest proposal."""
+
+  clips_dir: tyro.conf.Positional[str]
+  kind: str
+  """'walk' or 'squat'."""
+  out: str
+  """Where to write the proposed YAML manifest."""
+  robot: str = "oli"
+  top: int = 10
+  """How many candidates the proposal lists."""
+  window_s: float = 4.0
+  """Window length (s); shorter clips are taken whole."""
+
+  def run(self) -> int:
+    from cwi.datasets.lower import propose_candidates
+
+    proposal = propose_candidates(
+      self.clips_dir,
+      self.kind,
+      self.robot,
+      self.out,
+      self.window_s,
+      top=self.top,
+    )
+    for candidate in proposal.candidates[: self.top]:
+      print(f"{candidate.name} [{candidate.start_s:g}, {candidate.end_s:g}] s: {candidate.note()}")
+    for _, reason in proposal.failures:
+      print(f"failed: {reason}", file=sys.stderr)
+    print(f"proposal written to {self.out}")
+    return 1 if proposal.failures else 0
+
+
+@dataclass
+class DatasetReport:
+  """Rewrite and print a built dataset's report (report.png|json|txt in DIR)."""
+
+  dir: tyro.conf.Positional[str]
+
+  def run(self) -> int:
+    from cwi.datasets.report import write_report
+
+    write_report(self.dir)
+    return 0
+
+
+DatasetCommand = (
+  Annotated[DatasetBuild, tyro.conf.subcommand("build")]
+  | Annotated[DatasetPropose, tyro.conf.subcommand("propose")]
+  | Annotated[DatasetReport, tyro.conf.subcommand("report")]
+)
+
+
+@dataclass
+class Dataset:
+  """Decoupled motion libraries: M_u (upper body, all clips) and M_l (walk/squat AMP clips)."""
+
+  command: DatasetCommand
+
+  def run(self) -> int:
+    return self.command.run()
+
+
 # Top-level subcommands; later stages (dataset, train, eval, export, teleop) add theirs.
-COMMANDS: dict[str, type] = {"robots": Robots, "retarget": Retarget}
+COMMANDS: dict[str, type] = {"robots": Robots, "retarget": Retarget, "dataset": Dataset}
 
 
 def main(argv: list[str] | None = None) -> int:

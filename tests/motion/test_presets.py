@@ -327,10 +327,6 @@ def test_bad_mapping_files_name_the_field(tmp_path, content, words):
     assert word in message
 
 
-@pytest.mark.xfail(
-  strict=True,
-  reason="load_mapping accepts `unit_scale: true` as 1.0 (bool passes isinstance(scale, int))",
-)
 def test_mapping_unit_scale_boolean_is_rejected(tmp_path):
   path = _mapping_yaml(tmp_path, {"joints": _JOINTS, "unit_scale": True})
   with pytest.raises(MotionFormatError, match="unit_scale"):
@@ -403,7 +399,7 @@ def _channels() -> int:
       _drop_one_value,
       (f"MOTION has {8 * _channels() - 1} values", f"= {8 * _channels()}"),
     ),
-    (_nan, ("MOTION contains non-finite values",)),
+    (_nan, ("expected a finite number", "nan")),
     (_frames(0), ("Frames: 0", "expected at least 2")),
     (_frames(1), ("Frames: 1", "expected at least 2")),
   ],

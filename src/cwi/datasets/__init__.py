@@ -120,7 +120,7 @@ def in_frame(rot: np.ndarray, origin: np.ndarray, points: np.ndarray) -> np.ndar
 
 
 def is_synthetic(meta: Mapping[str, Any]) -> bool:
-  """True for clips made by cwi.motion.synthetic (meta 'format', or the source's, is 'synthetic')."""
+  """True for clips made by cwi.motion.synthetic: meta 'format' (or the source's) is 'synthetic'."""
   source = meta.get("source")
   nested = source.get("format") if isinstance(source, Mapping) else None
   return meta.get("format") == "synthetic" or nested == "synthetic"
@@ -353,9 +353,7 @@ class FeatureWriter:
       **manifest,
       "num_clips": len(self.names),
       "num_frames": int(total),
-      "features": {
-        f: {"shape": list(s), "dtype": self.dtype.name} for f, s in self.shapes.items()
-      },
+      "features": {f: {"shape": list(s), "dtype": self.dtype.name} for f, s in self.shapes.items()},
       "bytes_per_frame": self.bytes_per_frame,
     }
     write_json(self.folder / MANIFEST_FILE, full)
@@ -401,7 +399,9 @@ class Library:
 
   def load_feature(self, name: str, mmap: bool = True) -> np.ndarray:
     if name not in self.manifest["features"]:
-      raise KeyError(f"{self.path}: no feature '{name}'; features: {list(self.manifest['features'])}")
+      raise KeyError(
+        f"{self.path}: no feature '{name}'; features: {list(self.manifest['features'])}"
+      )
     return np.load(self.path / f"{name}.npy", mmap_mode="r" if mmap else None)
 
 
@@ -460,9 +460,11 @@ def build_dataset(
         "upper": "upper",
         **{kind: f"lower/{kind}" for kind in lower},
       },
-      "manifests": {kind: str(Path(m).resolve()) for kind, m in (("walk", walk), ("squat", squat)) if m},
+      "manifests": {
+        kind: str(Path(m).resolve()) for kind, m in (("walk", walk), ("squat", squat)) if m
+      },
       "failures": [{"file": f, "reason": r} for f, r in upper.failures],
     }
     write_json(tmp / DATASET_FILE, summary)
-    write_report(tmp, log=log)
+    write_report(tmp, label=str(Path(out).resolve()), log=log)
   return DatasetBuildResult(Path(out), list(upper.failures), summary)

@@ -177,8 +177,10 @@ def resolve_clip(entry: ManifestEntry, clips: Sequence[ClipFile], manifest: Path
   where = f"{manifest}: {entry.label}"
   if by_stem:
     names = ", ".join(c.name for c in by_stem[:5])
-    raise ManifestError(f"{where}: ambiguous, {len(by_stem)} clips have that name ({names}); "
-                        "expected the path under the clips folder")
+    raise ManifestError(
+      f"{where}: ambiguous, {len(by_stem)} clips have that name ({names}); "
+      "expected the path under the clips folder"
+    )
   example = f" (names look like '{clips[0].name}')" if clips else ""
   raise ManifestError(
     f"{where}: no such clip among the {len(clips)} clips of the clips folder{example}; expected a "
@@ -186,7 +188,9 @@ def resolve_clip(entry: ManifestEntry, clips: Sequence[ClipFile], manifest: Path
   )
 
 
-def frame_range(entry: ManifestEntry, num_frames: int, fps: float, manifest: Path) -> tuple[int, int]:
+def frame_range(
+  entry: ManifestEntry, num_frames: int, fps: float, manifest: Path
+) -> tuple[int, int]:
   """[start, stop) frames of an entry's window; ManifestError when it is not inside the clip."""
   duration = (num_frames - 1) / fps
   start_s = 0.0 if entry.start_s is None else entry.start_s
@@ -378,7 +382,8 @@ def build_lower_library(
     )
   frames = manifest["num_frames"]
   seconds = sum((e["frames"][1] - e["frames"][0]) / e["fps"] for e in entries)
-  log(f"M_l {plan.kind}: {len(entries)} clips, {frames} frames ({seconds:.1f} s)")
+  clips = f"{len(entries)} clip" + ("" if len(entries) == 1 else "s")
+  log(f"M_l {plan.kind}: {clips}, {frames} frames ({seconds:.1f} s)")
   return LowerBuildResult(Path(out), plan.kind, len(entries), frames, manifest)
 
 
@@ -500,7 +505,9 @@ def _window_stats(height: np.ndarray, lin_vel: np.ndarray, yaw: np.ndarray, widt
 
 def _scores(kind: Kind, s: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
   if kind == "walk":
-    gap = np.maximum(0.0, WALK_SPEED[0] - s["vx_mean"]) + np.maximum(0.0, s["vx_mean"] - WALK_SPEED[1])
+    gap = np.maximum(0.0, WALK_SPEED[0] - s["vx_mean"]) + np.maximum(
+      0.0, s["vx_mean"] - WALK_SPEED[1]
+    )
     score = -(4.0 * gap + s["vx_std"] + 3.0 * s["h_std"] + s["vy_abs"] + 0.3 * s["yaw_abs"])
     passes = (gap == 0) & (s["vx_std"] <= WALK_MAX_SPEED_STD) & (s["h_std"] <= WALK_MAX_HEIGHT_STD)
   else:

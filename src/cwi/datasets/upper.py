@@ -1,4 +1,4 @@
-"""M_u: the upper-body motion library, built from EVERY clip and expressed in the robot's base frame.
+"""M_u: the upper-body motion library, built from EVERY clip, expressed in the robot's base frame.
 
 The paper keeps the whole corpus for the upper body because, once a clip is re-expressed relative
 to the base, even fast spins and jumps supply clean arm trajectories (Sec. III-B). Per frame the
@@ -133,7 +133,9 @@ class UpperLayout:
       hand_bodies=tuple(f.body for f in spec.hand_frames),
       site_pos=np.stack(site_pos),
       site_rot=np.stack(site_rot),
-      hand_offsets=np.stack([np.asarray(f.keypoint_offsets, dtype=float) for f in spec.hand_frames]),
+      hand_offsets=np.stack(
+        [np.asarray(f.keypoint_offsets, dtype=float) for f in spec.hand_frames]
+      ),
     )
 
   @property
@@ -325,7 +327,9 @@ def build_upper_library(
         "key_keypoint_offsets": layout.key_offsets.tolist(),
         "hand_frames": [
           {"site": s, "body": b, "keypoint_offsets": o.tolist()}
-          for s, b, o in zip(layout.hand_sites, layout.hand_bodies, layout.hand_offsets, strict=True)
+          for s, b, o in zip(
+            layout.hand_sites, layout.hand_bodies, layout.hand_offsets, strict=True
+          )
         ],
         "rotation": "6d: first then second column of R_base^T R_link (Zhou et al. 2019)",
         "base_state": list(BASE_STATE),

@@ -202,7 +202,10 @@ def read_bvh(path: str | Path) -> BvhClip:
     bad = next((v, n) for v, n in values if not _is_float(v))
     raise BvhFormatError(f"{path}: line {bad[1]}: expected a number, found '{bad[0]}'") from None
   if not np.all(np.isfinite(data)):
-    raise BvhFormatError(f"{path}: MOTION contains non-finite values")
+    first = int(np.flatnonzero(~np.isfinite(data.ravel()))[0])
+    raise BvhFormatError(
+      f"{path}: line {values[first][1]}: expected a finite number, found '{values[first][0]}'"
+    )
 
   num_joints = len(names)
   offsets_arr = np.asarray(offsets, dtype=float)

@@ -221,7 +221,8 @@ def load_mapping(path: str | Path) -> SkeletonMapping:
   if missing:
     raise MotionFormatError(f"{path}: joints: required canonical joints missing: {missing}")
   scale = data.get("unit_scale")
-  if scale is not None and not (isinstance(scale, int | float) and scale > 0):
+  is_number = isinstance(scale, int | float) and not isinstance(scale, bool)
+  if scale is not None and not (is_number and scale > 0):
     raise MotionFormatError(f"{path}: unit_scale: expected a positive number, got {scale!r}")
   return SkeletonMapping(
     name=str(data.get("name", path.stem)),
