@@ -28,8 +28,10 @@ def single_process(data: Path, robot: str) -> None:
   pipeline.retarget(load_human_motion(data / "07_01.bvh"))  # warm-up (torch, caches)
   frames, seconds = 0, 0.0
   print(f"\n{robot}: one process, reference clips")
-  print(f"{'clip':<6} {'frames':>6} {'s':>6} {'fps':>6} {'err mm':>7} {'viol':>4} "
-        f"{'acc p95':>7} {'pen mm':>6} {'stance max mm':>13} {'skate mm':>8}")
+  print(
+    f"{'clip':<6} {'frames':>6} {'s':>6} {'fps':>6} {'err mm':>7} {'viol':>4} "
+    f"{'acc p95':>7} {'pen mm':>6} {'stance max mm':>13} {'skate mm':>8}"
+  )
   for name in REFERENCE_CLIPS:
     start = time.perf_counter()
     clip = pipeline.retarget(load_human_motion(data / f"{name}.bvh"))
@@ -38,13 +40,17 @@ def single_process(data: Path, robot: str) -> None:
     q = clip.quality
     frames += clip.num_frames
     seconds += elapsed
-    print(f"{name:<6} {clip.num_frames:>6} {elapsed:>6.2f} {clip.num_frames / elapsed:>6.0f} "
-          f"{q['key_error_mean_mm']:>7.1f} {q['joint_limit_violations']:>4} "
-          f"{q['joint_acc_p95']:>7.1f} {q['foot_penetration_mm']:>6.1f} "
-          f"{q['stance_sole_height_max_mm']:>13.1f} {q['foot_skating_mm_per_step']:>8.2f}")
+    print(
+      f"{name:<6} {clip.num_frames:>6} {elapsed:>6.2f} {clip.num_frames / elapsed:>6.0f} "
+      f"{q['key_error_mean_mm']:>7.1f} {q['joint_limit_violations']:>4} "
+      f"{q['joint_acc_p95']:>7.1f} {q['foot_penetration_mm']:>6.1f} "
+      f"{q['stance_sole_height_max_mm']:>13.1f} {q['foot_skating_mm_per_step']:>8.2f}"
+    )
   fps = frames / seconds
-  print(f"total {frames} frames in {seconds:.2f} s: {fps:.0f} frames/s "
-        f"= {fps / GMR_FRAMES_PER_S:.1f}x GMR's {GMR_FRAMES_PER_S:.0f} (issue 3, same machine)")
+  print(
+    f"total {frames} frames in {seconds:.2f} s: {fps:.0f} frames/s "
+    f"= {fps / GMR_FRAMES_PER_S:.1f}x GMR's {GMR_FRAMES_PER_S:.0f} (issue 3, same machine)"
+  )
 
 
 def batch(data: Path, robot: str, workers: int) -> None:
@@ -57,9 +63,11 @@ def batch(data: Path, robot: str, workers: int) -> None:
     elapsed = time.perf_counter() - start
   frames = sum(r.quality.get("frames", 0) for r in results)
   failed = [r for r in results if r.status == "failed"]
-  print(f"\n{robot}: batch of {len(jobs)} clips, {workers} workers: {frames} frames in "
-        f"{elapsed:.1f} s wall (process start-up and file writing included): "
-        f"{frames / elapsed:.0f} frames/s; {len(failed)} failed")
+  print(
+    f"\n{robot}: batch of {len(jobs)} clips, {workers} workers: {frames} frames in "
+    f"{elapsed:.1f} s wall (process start-up and file writing included): "
+    f"{frames / elapsed:.0f} frames/s; {len(failed)} failed"
+  )
 
 
 def main() -> None:

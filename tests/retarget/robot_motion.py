@@ -46,7 +46,7 @@ def human_from_robot(points: RobotPoints, root_pos, root_rot, q, fps: float) -> 
       key[f"{side}_toe"] = body_pos[:, foot] + body_rot[:, foot] @ front
     return key, body_rot
 
-  rest, rest_rot = place(np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, len(q[0]))))
+  rest, _ = place(np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, len(q[0]))))
   posed, body_rot = place(root_pos, root_rot, q)
   names = (
     "pelvis",

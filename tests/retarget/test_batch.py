@@ -25,11 +25,34 @@ def inputs(tmp_path_factory) -> Path:
   lines[-3] = " ".join(lines[-3].split()[:-1])  # one channel value missing in a frame
   (root / "wrong_channels.bvh").write_text("\n".join(lines) + "\n")
   (root / "nan.bvh").write_text(text.replace(lines[-1].split()[4], "nan", 1))
-  (root / "zero_frames.bvh").write_text(text.split("MOTION")[0] + "MOTION\nFrames: 0\nFrame Time: 0.01\n")
+  (root / "zero_frames.bvh").write_text(
+    text.split("MOTION")[0] + "MOTION\nFrames: 0\nFrame Time: 0.01\n"
+  )
   unknown = human_bvh("custom", frames=30).write(root / "unknown_skeleton.bvh")
   assert unknown.exists()
   np.savez(root / "bad_shapes.npz", poses=np.zeros((10, 7)), trans=np.zeros((10, 3)))
+  _write_amass_like(root / "sub" / "amass_walk.npz")
   return root
+
+
+def _write_amass_like(path: Path, frames: int = 120, fps: float = 60.0) -> None:
+  """An AMASS SMPL-H npz (approximate skeleton path): upright, arms lowered, drifting forward."""
+  from scipy.spatial.transform import Rotation
+
+  t = np.arange(frames) / fps
+  poses = np.zeros((frames, 156))
+  poses[:, :3] = Rotation.from_euler("x", 90, degrees=True).as_rotvec()
+  poses[:, 16 * 3 + 2] = -1.2 + 0.3 * np.sin(np.pi * t)  # left shoulder about z: arm down
+  poses[:, 17 * 3 + 2] = 1.2
+  trans = np.stack([0.2 * t, np.zeros(frames), np.full(frames, 0.95)], axis=1)
+  np.savez(
+    path,
+    poses=poses,
+    trans=trans,
+    betas=np.zeros(16),
+    gender=np.array("male"),
+    mocap_framerate=np.array(fps),
+  )
 
 
 BAD = {
@@ -44,15 +67,17 @@ BAD = {
 
 def test_batch_reports_bad_files_and_keeps_going(inputs: Path, tmp_path: Path, capsys) -> None:
   out = tmp_path / "out"
-  code = main(["retarget", str(inputs), "--out", str(out), "--robot", "g1", "--workers", "2", "--quiet"])
+  code = main(
+    ["retarget", str(inputs), "--out", str(out), "--robot", "g1", "--workers", "2", "--quiet"]
+  )
   printed = capsys.readouterr().out
   assert code == 1
-  assert "2 done, 0 skipped" in printed and "6 failed" in printed
+  assert "3 done, 0 skipped" in printed and "6 failed" in printed
   for name, reason in BAD.items():
     line = next(x for x in printed.splitlines() if x.startswith("FAILED") and name in x)
     assert reason in line, line
     assert not (out / Path(name).with_suffix(".npz").name).exists()
-  for produced in (out / "good_a.npz", out / "sub" / "good_b.npz"):
+  for produced in (out / "good_a.npz", out / "sub" / "good_b.npz", out / "sub" / "amass_walk.npz"):
     arrays = load_clip_arrays(produced)
     assert all(k in arrays for k in MJLAB_KEYS)
     assert arrays["meta"]["robot"] == "g1"
@@ -62,9 +87,11 @@ def test_batch_reports_bad_files_and_keeps_going(inputs: Path, tmp_path: Path, c
   assert {Path(c["source"]).name for c in summary["clips"] if c["status"] == "failed"} == set(BAD)
 
   # Rerun: valid outputs are skipped, failures are tried again.
-  code = main(["retarget", str(inputs), "--out", str(out), "--robot", "g1", "--workers", "1", "--quiet"])
+  code = main(
+    ["retarget", str(inputs), "--out", str(out), "--robot", "g1", "--workers", "1", "--quiet"]
+  )
   printed = capsys.readouterr().out
-  assert code == 1 and "0 done, 2 skipped" in printed
+  assert code == 1 and "0 done, 3 skipped" in printed
 
   # A corrupt output (e.g. a killed run) is not taken for a valid one.
   (out / "good_a.npz").write_bytes(b"not an npz")

@@ -576,21 +576,30 @@ def propose_candidates(
 
 
 def write_proposal(proposal: Proposal, out: str | Path, clips_dir: str | Path, top: int) -> Path:
+  """The passing candidates among the `top` as manifest entries; the others as comments, so the
+  file builds as it is and a reviewer still sees what was left out and why."""
   chosen = proposal.candidates[:top]
+  passing = [c for c in chosen if c.passes]
   body = {
     "kind": proposal.kind,
     "robot": proposal.robot,
     "clips": [
-      {"name": c.name, "start_s": c.start_s, "end_s": c.end_s, "note": c.note()} for c in chosen
+      {"name": c.name, "start_s": c.start_s, "end_s": c.end_s, "note": c.note()} for c in passing
     ],
   }
   header = (
     f"# Proposed {proposal.kind} clips for {proposal.robot} from {Path(clips_dir).resolve()}\n"
     f"# (best window of each clip, ranked by base velocity and height statistics; "
-    f"{sum(c.passes for c in chosen)} of {len(chosen)} meet the criteria).\n"
+    f"{len(passing)} of {len(chosen)} meet the criteria).\n"
     f"# Review, edit, then: cwi dataset build CLIPS_DIR --{proposal.kind} THIS_FILE ...\n"
   )
-  return write_file_atomic(out, header + yaml.safe_dump(body, sort_keys=False, width=100))
+  rejected = "".join(
+    f"# not taken: {c.name} [{c.start_s:g}, {c.end_s:g}] s: {c.note()}\n"
+    for c in chosen
+    if not c.passes
+  )
+  text = header + yaml.safe_dump(body, sort_keys=False, width=100) + rejected
+  return write_file_atomic(out, text)
 
 
 def _spec(robot: str | RobotSpec) -> RobotSpec:

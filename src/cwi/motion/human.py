@@ -2,10 +2,11 @@
 
 Conventions (every importer must meet them; `HumanMotion.validate` checks the shapes and values):
 - metres, right-handed, Z up; the ground is not assumed to be at z = 0 (retargeting aligns it);
-- joints are canonical names (`CANONICAL_PARENTS`), a subset that always contains `REQUIRED_JOINTS`;
-- `rotations[t, j]` (wxyz) is the global rotation of joint j relative to the rest pose: a bone vector
-  `v` of the rest pose (`rest_positions`, same axes) is `R v` at frame t. So a hand frame defined on the
-  rest geometry follows the hand through the clip, whatever the exporter's rest pose was (T, A, ...);
+- joints are canonical names (`CANONICAL_PARENTS`), a subset always holding `REQUIRED_JOINTS`;
+- `rotations[t, j]` (wxyz) is the global rotation of joint j relative to the rest pose: a bone
+  vector `v` of the rest pose (`rest_positions`, same axes) is `R v` at frame t. So a hand frame
+  defined on the rest geometry follows the hand through the clip, whatever the exporter's rest
+  pose was (T, A, ...);
 - `rest_positions` are in the same canonical axes with the rest pose facing +X (left = +Y).
 """
 
@@ -61,7 +62,7 @@ collar) are skipped in the tree: a child hangs from its nearest present ancestor
 
 
 class MotionFormatError(ValueError):
-  """Input motion that cannot be used; the message names the file, the field and what was expected."""
+  """Unusable input motion; the message names the file, the field and what was expected."""
 
 
 def canonical_parents(joint_names: tuple[str, ...]) -> tuple[int, ...]:

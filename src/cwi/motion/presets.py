@@ -74,7 +74,7 @@ def _normalise(name: str) -> str:
 
 
 def _sided(table: dict[str, tuple[str, ...]], left: str, right: str) -> dict[str, tuple[str, ...]]:
-  """Expand '{s}' in a per-side table: left/right canonical names with the exporter's side tokens."""
+  """Expand '{s}' in a per-side table into left/right canonical names and exporter tokens."""
   out = {}
   for canonical, candidates in table.items():
     for side, token in zip(SIDES, (left, right), strict=True):
@@ -331,8 +331,8 @@ def human_motion_from_bvh(clip: BvhClip, mapping: SkeletonMapping | None = None)
   rest_up, rest_left = up_and_left(rest_file)
   rest_frame = _frame_from(_snap_to_axis(rest_up)[0], rest_left)
 
-  # Canonical joints in canonical order; optional joints that coincide with their parent (zero-length
-  # bones, e.g. CMU's LeftShoulder at Spine1) carry no direction and are dropped.
+  # Canonical joints in canonical order; optional joints that coincide with their parent
+  # (zero-length bones, e.g. CMU's LeftShoulder at Spine1) carry no direction and are dropped.
   names: list[str] = []
   for canonical in CANONICAL_JOINTS:
     if canonical not in found:

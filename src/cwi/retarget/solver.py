@@ -2,12 +2,14 @@
 
 Unknowns per frame: base position, base orientation (world-frame rotation increments) and the
 joint angles. Residuals per frame: key-point positions, hand orientations, sole-corner heights in
-stance (and below the ground at any time), the foot's heading, a weak pull to q0. Residuals across
+stance (and below the ground at any time), the foot's heading, the base orientation (towards the
+human pelvis), a weak pull to q0. Residuals across
 frames: velocity and acceleration of every unknown (explicit temporal smoothness) and the sole's
 horizontal motion between two stance frames (skating). The Gauss-Newton matrix is block
 pentadiagonal; it is solved exactly by a banded Cholesky factorisation (scipy/LAPACK), so one step
-costs O(T n^3) for T frames and n unknowns per frame (see `_BandedLayout`). Joint limits hold exactly: every step is
-projected onto the box. Levenberg-Marquardt damping keeps steps that increase the cost out.
+costs O(T n^3) for T frames and n unknowns per frame (see `_BandedLayout`). Joint limits hold
+exactly: every step is projected onto the box. Levenberg-Marquardt damping rejects steps that
+increase the cost.
 """
 
 from __future__ import annotations
@@ -140,7 +142,11 @@ class Retargeter:
     )
     self.key_weights = np.array([self.weights.key_points[r] for r in KEY_POINT_ROLES])
     self.diag_weight = np.concatenate(
-      [np.zeros(3), np.full(3, self.weights.base_orientation), np.full(self.nq, self.weights.joint_prior)]
+      [
+        np.zeros(3),
+        np.full(3, self.weights.base_orientation),
+        np.full(self.nq, self.weights.joint_prior),
+      ]
     )
 
   # Model evaluation.
@@ -301,7 +307,9 @@ class Retargeter:
     points = self._evaluate(*state)[2]
     return float(max(0.0, -points[:, self.corner_index, 2].min()))
 
-  def _iterate(self, targets: Targets, state, max_iterations: int, tolerance: float, penetration=None):
+  def _iterate(
+    self, targets: Targets, state, max_iterations: int, tolerance: float, penetration=None
+  ):
     """Levenberg-Marquardt steps from `state`; returns the final state and the cost history."""
     t, n = len(state[2]), self.n
     w = self.weights
@@ -389,7 +397,14 @@ class Retargeter:
 
 
 def _subsample_targets(targets: Targets, frames: slice) -> Targets:
-  per_frame = ("points", "hand_frames", "toe_directions", "contact", "pelvis_frames", "ground_shift_m")
+  per_frame = (
+    "points",
+    "hand_frames",
+    "toe_directions",
+    "contact",
+    "pelvis_frames",
+    "ground_shift_m",
+  )
   return replace(targets, **{name: getattr(targets, name)[frames] for name in per_frame})
 
 

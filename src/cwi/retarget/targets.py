@@ -2,10 +2,10 @@
 
 Scaling is per segment, fitted from the two rest poses. Limb bones (thigh, shank, upper arm,
 forearm, hand) keep the human's direction at every frame and take the robot's length. The rigid
-parts (pelvis: hip centre -> hips and base; torso: shoulder centre -> shoulders, head) take the robot's
-own offsets, turned by the human's pelvis rotation and torso frame. The hip centre moves like the human's,
-scaled by the leg-length ratio (so strides and squat depths fit the robot's legs); the shoulder
-centre hangs from it along the human's trunk, scaled by the trunk-length ratio.
+parts (pelvis: hip centre -> hips and base; torso: shoulder centre -> shoulders, head) take the
+robot's own offsets, turned by the human's pelvis rotation and torso frame. The hip centre moves
+like the human's, scaled by the leg-length ratio (so strides and squat depths fit the robot's
+legs); the shoulder centre hangs from it along the human's trunk, scaled by the trunk-length ratio.
 
 Ground alignment: a smooth vertical shift, interpolated through the stance frames, puts the target
 ankles in flat-foot stance at the robot's ankle height above its sole (captures drift in height by
@@ -15,6 +15,7 @@ height the feet reach within about a second.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -128,7 +129,7 @@ def build_targets(human: HumanMotion, robot: RobotPoints) -> Targets:
 
   def limb(chain: tuple[str, ...], start: np.ndarray) -> None:
     out[chain[0]] = start
-    for a, b in zip(chain[:-1], chain[1:], strict=True):
+    for a, b in itertools.pairwise(chain):
       if not h.has(b):
         continue
       ratio = robot_length(a, b) / max(length(a, b), 1e-6)
@@ -158,10 +159,11 @@ def build_targets(human: HumanMotion, robot: RobotPoints) -> Targets:
   speed = np.zeros(ankles.shape[:2])
   speed[1:] = np.linalg.norm(np.diff(ankles, axis=0), axis=-1) * h.fps
   speed[0] = speed[1]
-  window = max(1, int(round(h.fps)))
+  window = max(1, round(h.fps))
   local_low = minimum_filter1d(ankles[..., 2].min(axis=1), size=2 * window + 1, mode="nearest")
   contact = (ankles[..., 2] < local_low[:, None] + CONTACT_HEIGHT_M) & (speed < CONTACT_SPEED_MPS)
-  # Ground alignment: a smooth vertical shift through the stance ankles, to the robot's ankle height.
+  # Ground alignment: a smooth vertical shift through the stance ankles to the robot's ankle
+  # height above its sole.
   stance_height = np.mean([robot.rest_sole_height(i) for i in range(2)])
   frames = np.flatnonzero(contact.any(axis=1))
   if len(frames):
