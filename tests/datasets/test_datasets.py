@@ -353,7 +353,10 @@ def test_candidate_proposals_rank_walks_and_squats(corpus, tmp_path) -> None:
   assert proposed.kind == "squat" and proposed.entries[0].name == "squat_deep"
   assert "[synthetic]" in (proposed.entries[0].note or "")
   plan = plan_lower_library(tmp_path / "squat.yaml", find_clips(corpus["clips"]), SPEC, "squat")
-  assert len(plan.items) == 4
+  # Only candidates that meet the criteria become entries; the others are listed as comments.
+  assert len(plan.items) == sum(c.passes for c in squat.candidates)
+  text = (tmp_path / "squat.yaml").read_text()
+  assert all(f"# not taken: {c.name}" in text for c in squat.candidates if not c.passes)
 
 
 def test_report_files(built) -> None:
