@@ -20,7 +20,6 @@ from cwi.datasets import (
   load_clip,
   rot6d,
   rot_z,
-  wxyz_to_matrix,
 )
 from cwi.datasets.lower import (
   LowerBodyLibrary,
@@ -41,6 +40,7 @@ from cwi.datasets.upper import (
   upper_features,
 )
 from cwi.motion import synthetic
+from cwi.motion.kinematics import wxyz_to_matrix
 from cwi.retarget.clip import load_clip_arrays
 from cwi.retarget.pipeline import RetargetPipeline
 from cwi.robots import get_robot

@@ -33,6 +33,9 @@ from typing import Any
 
 import numpy as np
 
+from cwi.files import chmod_like_umask, write_json
+from cwi.motion.kinematics import wxyz_to_matrix
+
 CLIP_SUFFIX = ".npz"
 DATASET_FILE = "dataset.json"
 MANIFEST_FILE = "manifest.json"
@@ -67,18 +70,6 @@ def find_clips(clips_dir: str | Path) -> list[ClipFile]:
 
 # ----------------------------------------------------------------------------------------------
 # Frame math (numpy, vectorised over leading axes)
-
-
-def wxyz_to_matrix(quat: np.ndarray) -> np.ndarray:
-  """(..., 4) wxyz quaternions (normalised here) to (..., 3, 3) rotation matrices."""
-  q = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
-  w, x, y, z = np.moveaxis(q, -1, 0)
-  rows = [
-    [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-    [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-    [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-  ]
-  return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 
 def rot6d(rot: np.ndarray) -> np.ndarray:
@@ -235,32 +226,6 @@ def base_motion(clip: LoadedClip, base_body: str) -> BaseMotion:
 # Writing libraries
 
 
-def _chmod_like_umask(path: Path, mode: int) -> None:
-  mask = os.umask(0)
-  os.umask(mask)
-  os.chmod(path, mode & ~mask)
-
-
-def write_file_atomic(path: str | Path, data: bytes | str) -> Path:
-  """Write to a temporary file next to `path`, then rename it over `path`."""
-  path = Path(path)
-  path.parent.mkdir(parents=True, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-  try:
-    with os.fdopen(fd, "wb") as f:
-      f.write(data.encode() if isinstance(data, str) else data)
-    _chmod_like_umask(Path(tmp), 0o666)
-    os.replace(tmp, path)
-  except BaseException:
-    Path(tmp).unlink(missing_ok=True)
-    raise
-  return path
-
-
-def write_json(path: str | Path, obj: Any) -> Path:
-  return write_file_atomic(path, json.dumps(obj, indent=2) + "\n")
-
-
 @contextmanager
 def atomic_folder(out: str | Path) -> Iterator[Path]:
   """Yield an empty temporary folder next to `out`; on success it replaces `out` in one rename.
@@ -277,7 +242,7 @@ def atomic_folder(out: str | Path) -> Iterator[Path]:
   tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
   try:
     yield tmp
-    _chmod_like_umask(tmp, 0o777)  # mkdtemp makes it private; the result should not be.
+    chmod_like_umask(tmp, 0o777)  # mkdtemp makes it private; the result should not be.
     if out.exists():
       old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
       os.replace(out, old / "previous")
@@ -403,6 +368,36 @@ class Library:
         f"{self.path}: no feature '{name}'; features: {list(self.manifest['features'])}"
       )
     return np.load(self.path / f"{name}.npy", mmap_mode="r" if mmap else None)
+
+
+class StackedClipsView:
+  """What M_u and M_l readers share: features stacked over clips (`_data`), the clip index."""
+
+  path: Path
+  clip_names: tuple[str, ...]
+  clip_offsets: np.ndarray
+  _data: dict[str, np.ndarray]
+
+  @property
+  def features(self) -> tuple[str, ...]:
+    return tuple(self._data)
+
+  @property
+  def num_frames(self) -> int:
+    return int(self.clip_offsets[-1])
+
+  @property
+  def num_clips(self) -> int:
+    return len(self.clip_names)
+
+  def __len__(self) -> int:
+    return self.num_frames
+
+  def feature(self, name: str) -> np.ndarray:
+    """The stored array of one feature for all frames (memory-mapped unless loaded)."""
+    if name not in self._data:
+      raise KeyError(f"{self.path}: no feature '{name}'; features: {list(self._data)}")
+    return self._data[name]
 
 
 # ----------------------------------------------------------------------------------------------

@@ -53,14 +53,15 @@ from cwi.datasets import (
   FeatureWriter,
   Library,
   LoadedClip,
+  StackedClipsView,
   atomic_folder,
   base_motion,
   find_clips,
   in_frame,
   load_clip,
   rot6d,
-  write_file_atomic,
 )
+from cwi.files import write_file_atomic
 
 if TYPE_CHECKING:
   from cwi.robots.spec import RobotSpec
@@ -387,7 +388,7 @@ def build_lower_library(
   return LowerBuildResult(Path(out), plan.kind, len(entries), frames, manifest)
 
 
-class LowerBodyLibrary:
+class LowerBodyLibrary(StackedClipsView):
   """One M_l library (walk or squat), loaded into memory (it is small) or memory-mapped."""
 
   def __init__(self, path: str | Path, mmap: bool = False) -> None:
@@ -399,26 +400,6 @@ class LowerBodyLibrary:
     self.clip_offsets = lib.clip_offsets
     self.fps = lib.fps
     self._data = {f: lib.load_feature(f, mmap) for f in lib.manifest["features"]}
-
-  @property
-  def features(self) -> tuple[str, ...]:
-    return tuple(self._data)
-
-  @property
-  def num_frames(self) -> int:
-    return int(self.clip_offsets[-1])
-
-  @property
-  def num_clips(self) -> int:
-    return len(self.clip_names)
-
-  def __len__(self) -> int:
-    return self.num_frames
-
-  def feature(self, name: str) -> np.ndarray:
-    if name not in self._data:
-      raise KeyError(f"{self.path}: no feature '{name}'; features: {list(self._data)}")
-    return self._data[name]
 
   def clip(self, c: int) -> dict[str, np.ndarray]:
     window = slice(int(self.clip_offsets[c]), int(self.clip_offsets[c + 1]))

@@ -21,9 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from cwi.datasets import DATASET_FILE, write_file_atomic, write_json
+from cwi.datasets import DATASET_FILE
 from cwi.datasets.lower import KINDS, LowerBodyLibrary
 from cwi.datasets.upper import PAPER_FRAMES, UpperBodyLibrary
+from cwi.files import write_file_atomic, write_json
 
 REPORT_PNG = "report.png"
 REPORT_JSON = "report.json"

@@ -51,13 +51,14 @@ from cwi.datasets import (
   FeatureWriter,
   Library,
   LoadedClip,
+  StackedClipsView,
   atomic_folder,
   base_motion,
   in_frame,
   load_clip,
   rot6d,
-  wxyz_to_matrix,
 )
+from cwi.motion.kinematics import wxyz_to_matrix
 
 if TYPE_CHECKING:
   from cwi.robots.spec import RobotSpec
@@ -360,7 +361,7 @@ def build_upper_library(
   return UpperBuildResult(Path(out), len(entries), frames, bpf, failures, manifest)
 
 
-class UpperBodyLibrary:
+class UpperBodyLibrary(StackedClipsView):
   """Read M_u through memory maps: nothing is loaded until indexed.
 
   `split` selects the clips ('train', 'eval' or 'all'); frame indices are global within the split
@@ -385,29 +386,8 @@ class UpperBodyLibrary:
     self._data = {f: lib.load_feature(f, mmap)[f0:f1] for f in lib.manifest["features"]}
 
   @property
-  def features(self) -> tuple[str, ...]:
-    return tuple(self._data)
-
-  @property
-  def num_frames(self) -> int:
-    return int(self.clip_offsets[-1])
-
-  @property
-  def num_clips(self) -> int:
-    return len(self.clip_names)
-
-  def __len__(self) -> int:
-    return self.num_frames
-
-  @property
   def bytes_per_frame(self) -> int:
     return int(self.manifest["bytes_per_frame"])
-
-  def feature(self, name: str) -> np.ndarray:
-    """The stored (float16, memory-mapped) array of one feature for the whole split."""
-    if name not in self._data:
-      raise KeyError(f"{self.path}: no feature '{name}'; features: {list(self._data)}")
-    return self._data[name]
 
   def frames(
     self, index: int | slice | np.ndarray, features: Sequence[str] | None = None

@@ -31,6 +31,18 @@ def chain_forward_kinematics(
   return pos, rot
 
 
+def wxyz_to_matrix(quat: np.ndarray) -> np.ndarray:
+  """(..., 4) wxyz quaternions (normalised here) to (..., 3, 3) rotation matrices."""
+  q = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+  w, x, y, z = np.moveaxis(q, -1, 0)
+  rows = [
+    [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+    [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+    [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+  ]
+  return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
 def matrices_to_wxyz(matrices: np.ndarray) -> np.ndarray:
   """(..., 3, 3) rotation matrices to (..., 4) wxyz quaternions with w >= 0."""
   xyzw = Rotation.from_matrix(matrices.reshape(-1, 3, 3)).as_quat().reshape(*matrices.shape[:-2], 4)

@@ -34,7 +34,7 @@ from cwi.motion.human import (
   HumanMotion,
   MotionFormatError,
 )
-from cwi.motion.kinematics import matrices_to_wxyz
+from cwi.motion.kinematics import matrices_to_wxyz, wxyz_to_matrix
 
 
 class UnknownSkeletonError(MotionFormatError):
@@ -350,7 +350,7 @@ def human_motion_from_bvh(clip: BvhClip, mapping: SkeletonMapping | None = None)
   index = [found[n] for n in names]
   positions = np.einsum("ab,tjb->tja", world, pos_file[:, index]) * scale
   rest = (rest_file[index] @ rest_frame.T) * scale
-  global_rot = _wxyz_to_matrix(quat_file[:, index])
+  global_rot = wxyz_to_matrix(quat_file[:, index])
   rotations = matrices_to_wxyz(world @ global_rot @ rest_frame.T)
   return HumanMotion(
     fps=clip.fps,
@@ -369,10 +369,3 @@ def human_motion_from_bvh(clip: BvhClip, mapping: SkeletonMapping | None = None)
       "source_fps": float(clip.fps),
     },
   ).validate()
-
-
-def _wxyz_to_matrix(wxyz: np.ndarray) -> np.ndarray:
-  from scipy.spatial.transform import Rotation
-
-  flat = wxyz.reshape(-1, 4)[:, [1, 2, 3, 0]]
-  return Rotation.from_quat(flat).as_matrix().reshape(*wxyz.shape[:-1], 3, 3)

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from cwi.files import write_json
 from cwi.motion.load import MOTION_SUFFIXES
 
 SUMMARY_FILE = "summary.json"
@@ -211,10 +212,5 @@ def write_summary(out_dir: Path, results: list[JobResult], extra: dict[str, Any]
   for r in results:
     if r.status != "skipped" or r.source not in entries:
       entries[r.source] = r.__dict__
-  out_dir.mkdir(parents=True, exist_ok=True)
-  tmp = path.with_name(f".{SUMMARY_FILE}.tmp")
-  tmp.write_text(
-    json.dumps({**extra, "clips": sorted(entries.values(), key=lambda e: e["source"])}, indent=1)
-  )
-  os.replace(tmp, path)
-  return path
+  clips = sorted(entries.values(), key=lambda e: e["source"])
+  return write_json(path, {**extra, "clips": clips})

@@ -9,9 +9,8 @@ flat-foot stance), `key_point_names` and `target_points` (what was matched), and
 
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from cwi.files import write_file_atomic
 from cwi.motion.human import MotionFormatError
 from cwi.motion.kinematics import matrices_to_wxyz
 
@@ -90,25 +90,10 @@ class RobotClip:
     }
 
   def save(self, path: str | Path) -> Path:
-    """Write atomically: a temporary file in the same folder, renamed over `path` when complete."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-    try:
-      with os.fdopen(fd, "wb") as f:
-        np.savez_compressed(f, **self.arrays())
-      os.chmod(tmp, 0o666 & ~_umask())
-      os.replace(tmp, path)
-    except BaseException:
-      Path(tmp).unlink(missing_ok=True)
-      raise
-    return path
-
-
-def _umask() -> int:
-  mask = os.umask(0)
-  os.umask(mask)
-  return mask
+    """Write atomically (a temporary file renamed over `path` when complete)."""
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **self.arrays())
+    return write_file_atomic(path, buffer.getvalue())
 
 
 def load_clip_arrays(path: str | Path) -> dict[str, Any]:
