@@ -28,7 +28,7 @@ from cwi.retarget.targets import Targets
 LIMIT_MARGIN_RAD = 1e-6
 LIFT_HALF_WIDTH_FRAMES = 5
 FINE_PENETRATION_GAIN = 10.0
-COARSE_STRIDE = 2
+COARSE_STRIDES = (2,)
 COARSE_MIN_FRAMES = 20
 """Joint angles are kept this far inside the model's range (float round-off on save)."""
 
@@ -269,19 +269,29 @@ class Retargeter:
       raise ValueError(f"a clip needs at least 3 frames at the output rate, got {len(state[2])}")
     settings = self.settings
     iterations = 0
-    stride = COARSE_STRIDE
-    if len(state[2]) >= stride * COARSE_MIN_FRAMES:
-      # Coarse to fine in time: the first, large steps from the q0 guess are taken on every
-      # `stride`-th frame (a quarter of the cost), then the clip is interpolated back to full rate.
-      coarse = self._coarse(stride)
+    # Coarse to fine in time: the first, large steps from the q0 guess are taken on every
+    # `stride`-th frame of each level in COARSE_STRIDES, each level interpolated to the next. A
+    # stride of 4 lost fast arm motions (13_26: +5 mm error, +16 rad/s^2 p95 acceleration).
+    frames = len(state[2])
+    previous = 0
+    for stride in COARSE_STRIDES:
+      if frames < stride * COARSE_MIN_FRAMES:
+        continue
       sub = slice(0, None, stride)
-      coarse_targets = _subsample_targets(targets, sub)
-      coarse_state = tuple(x[sub] for x in state)
-      coarse_state, history = coarse._iterate(
-        coarse_targets, coarse_state, settings.max_iterations, settings.tolerance
+      level_frames = len(range(frames)[sub])
+      if previous:
+        level_state = _upsample_state(
+          state, previous // stride, level_frames, self.lower, self.upper
+        )
+      else:
+        level_state = tuple(x[sub] for x in state)
+      state, history = self._coarse(stride)._iterate(
+        _subsample_targets(targets, sub), level_state, settings.max_iterations, settings.tolerance
       )
       iterations += len(history) - 1
-      state = _upsample_state(coarse_state, stride, len(state[2]), self.lower, self.upper)
+      previous = stride
+    if previous:
+      state = _upsample_state(state, previous, frames, self.lower, self.upper)
     # At full rate, from a good start, the ground is a stiff penalty: a swing foot the human's
     # foot dips with (heel strike, capture drift) is lifted, not the whole body later on.
     stiff = self.weights.ground_penetration * FINE_PENETRATION_GAIN
@@ -324,7 +334,8 @@ class Retargeter:
       # Normal equations, blocks H[t+k, t] for k = 0, 1, 2.
       blocks = [np.zeros((t - k, n, n)) for k in range(3)]
       rows = jac.shape[1]
-      blocks[0] += np.swapaxes(jac, 1, 2) @ jac
+      jac32 = jac.astype(np.float32)
+      blocks[0] += np.swapaxes(jac32, 1, 2) @ jac32
       blocks[0][:, np.arange(n), np.arange(n)] += self.diag_weight**2
       rhs = (np.swapaxes(jac, 1, 2) @ r[:, :rows, None])[..., 0] + self.diag_weight * r[:, rows:]
       smooth = [w.velocity**2 * d1[k] + w.acceleration**2 * d2[k] for k in range(3)]
@@ -479,6 +490,8 @@ class _BandedLayout:
     size = t * n
     a, b = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     self.keep = [a >= b, np.ones((n, n), dtype=bool), a == b]
+    self.kept = [np.flatnonzero(keep) for keep in self.keep]
+    """Flat indices of the stored entries of each n x n block (integer gathers beat masks)."""
     self.flat = []
     for k, keep in enumerate(self.keep):
       frames = np.arange(t - k)[:, None]
@@ -490,12 +503,15 @@ class _BandedLayout:
   def solve(self, blocks: list[np.ndarray], rhs: np.ndarray, damping: float) -> np.ndarray:
     """Solve (H + damping * diag(H)) x = rhs."""
     size = self.t * self.n
-    ab = np.zeros((self.bandwidth + 1) * size)
+    # Single precision: the factorisation is the largest cost, and an LM step needs no more (the
+    # cost that accepts or rejects it is evaluated in double precision).
+    ab = np.zeros((self.bandwidth + 1) * size, dtype=np.float32)
     for k, block in enumerate(blocks):
-      ab[self.flat[k]] = block[:, self.keep[k]].ravel()
+      ab[self.flat[k]] = block.reshape(len(block), -1)[:, self.kept[k]].ravel()
     ab[self.diagonal] *= 1.0 + damping
     ab[self.diagonal] += damping * 1e-6
     ab = ab.reshape(self.bandwidth + 1, size)
-    return scipy.linalg.solveh_banded(ab, rhs.reshape(-1), lower=True, check_finite=False).reshape(
-      self.t, self.n
+    step = scipy.linalg.solveh_banded(
+      ab, rhs.reshape(-1).astype(np.float32), lower=True, check_finite=False
     )
+    return step.astype(np.float64).reshape(self.t, self.n)
