@@ -2,13 +2,13 @@
 
 Bounds, and why:
 - no joint-limit violation and no sole below the ground: both are enforced exactly;
-- soles within 12 mm of the ground in detected stance (the issue's target is 10 mm; G1 on 02_01
-  reaches 11 mm in a few frames where the base is lifted for the other foot; GMR floats 2-8 cm);
+- soles within 10 mm of the ground in detected stance (the issue's target; we measure at most 4 mm;
+  GMR floats 2-8 cm);
 - p95 |joint acceleration| <= 60 rad/s^2 (the issue's target; GMR: 69-148 on these clips);
 - mean key-body error after scaling <= 40 mm: the targets keep human bone directions on robot
   bone lengths, so what remains is joint-range mismatch: Oli's shoulder roll adducts at most
   0.087 rad (a hanging human arm points further in), its waist pitches at most 0.79 rad; the
-  swordplay and arms-overhead dance clips (02_07, 49_09) sit at those limits (about 30 mm);
+  swordplay and washing clips (02_07, 02_10) sit at those limits (about 32 mm on Oli);
 - skating <= 3 mm per 20 ms step in stance (a foot 'planted' at 15 cm/s at most).
 """
 
@@ -38,7 +38,7 @@ def test_every_clip_retargets(results) -> None:
   [
     ("joint_limit_violations", 0),
     ("foot_penetration_mm", 0.0),
-    ("stance_sole_height_max_mm", 12.0),
+    ("stance_sole_height_max_mm", 10.0),
     ("joint_acc_p95", 60.0),
     ("key_error_mean_mm", 40.0),
     ("foot_skating_mm_per_step", 3.0),

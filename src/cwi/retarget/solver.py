@@ -51,10 +51,12 @@ class RetargetWeights:
   )
   hand_orientation: float = 0.15
   """Per radian: a hand keypoint 0.1 m from the hand frame moves 0.1 m per radian."""
+  hand_orientation_scale: float = 0.5
+  """Radians; hand errors well beyond it are down-weighted (robust loss)."""
   base_orientation: float = 0.3
   """Per radian, towards the human pelvis orientation: the base frame is the frame every
   upper-body feature is expressed in, so it must follow the pelvis, not just fit the hips."""
-  sole_contact: float = 5.0
+  sole_contact: float = 20.0
   ground_penetration: float = 30.0
   skating: float = 5.0
   foot_heading: float = 0.5
@@ -196,19 +198,23 @@ class Retargeter:
     kw = self.key_weights[None, :, None]
     rows_r.append((kw * (targets.points - points[:, : self.num_key])).reshape(t, -1))
     rows_j.append((kw[..., None] * jac[:, : self.num_key]).reshape(t, -1, self.n))
-    # Hand orientations: rotation vector of target * current^T.
+    # Hand orientations: rotation vector e of target * current^T, with a robust (Geman-McClure)
+    # weight 1 / sqrt(1 + |e|^2 / c^2): a twist the arm's joint ranges cannot give (or a glitch in
+    # the capture's hand rotation) then stops pulling the elbows and wrists off their targets.
     frames = self._hand_frames(body_rot)
     err = _rotvec(targets.hand_frames @ np.swapaxes(frames, -1, -2))
+    robust = 1.0 / np.sqrt(1.0 + np.sum(err**2, axis=-1) / w.hand_orientation_scale**2)
+    hand_w = w.hand_orientation * robust[..., None]
     hand_jac = np.zeros((t, 2, 3, self.n))
     hand_jac[..., 3:6] = np.eye(3)
     hands = np.array(self.robot.hand_bodies)
     hand_jac[..., 6:] = (axes[:, None] * self.mask[hands][None, :, :, None]).transpose(0, 1, 3, 2)
-    rows_r.append(w.hand_orientation * err.reshape(t, -1))
-    rows_j.append(w.hand_orientation * hand_jac.reshape(t, -1, self.n))
+    rows_r.append((hand_w * err).reshape(t, -1))
+    rows_j.append((hand_w[..., None] * hand_jac).reshape(t, -1, self.n))
     # Sole corners: on the ground in stance, never below it.
     corner_z = points[:, self.corner_index, 2]
     contact = targets.contact[:, :, None]
-    cw = np.where(contact, w.sole_contact, np.where(corner_z < 0.0, penetration, 0.0))
+    cw = np.where(corner_z < 0.0, penetration, np.where(contact, w.sole_contact, 0.0))
     rows_r.append((cw * -corner_z).reshape(t, -1))
     rows_j.append((cw[..., None] * jac[:, self.corner_index, 2]).reshape(t, -1, self.n))
     # Foot heading: the toe-front point ahead of the ankle along the human foot direction.

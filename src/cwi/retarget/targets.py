@@ -174,9 +174,11 @@ def build_targets(human: HumanMotion, robot: RobotPoints) -> Targets:
     ground = np.full(h.num_frames, np.percentile(ankles[..., 2], 2))
   shift = stance_height - ground
   points = points + shift[:, None, None] * np.array([0.0, 0.0, 1.0])
-  # An ankle below its stance height can only be reached by pushing the sole into the ground.
+  # An ankle below its stance height can only be reached by pushing the sole into the ground,
+  # and a stance ankle above it would contradict the sole-on-ground term: both are set to it.
   ankle_cols = [KEY_POINT_ROLES.index(f"{s}_ankle") for s in SIDES]
-  points[:, ankle_cols, 2] = np.maximum(points[:, ankle_cols, 2], stance_height)
+  ankle_z = np.maximum(points[:, ankle_cols, 2], stance_height)
+  points[:, ankle_cols, 2] = np.where(contact, stance_height, ankle_z)
 
   hand_frames = np.empty((h.num_frames, 2, 3, 3))
   for i, s in enumerate(SIDES):
