@@ -28,6 +28,11 @@ from cwi.retarget.targets import Targets
 LIMIT_MARGIN_RAD = 1e-6
 LIFT_HALF_WIDTH_FRAMES = 5
 FINE_PENETRATION_GAIN = 10.0
+FINE_INITIAL_DAMPING = 0.1
+"""The full-rate stage starts near its solution with a stiffer ground: short first steps."""
+FINE_MAX_REJECTED_STEPS = 2
+"""At full rate what is left of the cost is mostly in non-smooth terms (contacts switching) where
+more damping only buys millimetres: two failed steps end the stage."""
 COARSE_STRIDES = (2,)
 COARSE_MIN_FRAMES = 20
 """Joint angles are kept this far inside the model's range (float round-off on save)."""
@@ -302,7 +307,13 @@ class Retargeter:
     # foot dips with (heel strike, capture drift) is lifted, not the whole body later on.
     stiff = self.weights.ground_penetration * FINE_PENETRATION_GAIN
     state, history = self._iterate(
-      targets, state, settings.max_iterations, settings.tolerance, stiff
+      targets,
+      state,
+      settings.max_iterations,
+      settings.tolerance,
+      stiff,
+      FINE_MAX_REJECTED_STEPS,
+      FINE_INITIAL_DAMPING,
     )
     iterations += len(history) - 1
     root_pos = self._lift_out_of_ground(state)
@@ -324,15 +335,24 @@ class Retargeter:
     return float(max(0.0, -points[:, self.corner_index, 2].min()))
 
   def _iterate(
-    self, targets: Targets, state, max_iterations: int, tolerance: float, penetration=None
+    self,
+    targets: Targets,
+    state,
+    max_iterations: int,
+    tolerance: float,
+    penetration: float | None = None,
+    max_rejected: int = 24,
+    damping: float | None = None,
   ):
-    """Levenberg-Marquardt steps from `state`; returns the final state and the cost history."""
+    """Levenberg-Marquardt steps from `state`; returns the final state and the cost history.
+
+    An iteration whose step is rejected `max_rejected` times in a row (x10 damping each) ends it."""
     t, n = len(state[2]), self.n
     w = self.weights
     d1 = _difference_gram(t, order=1)
     d2 = _difference_gram(t, order=2)
     layout = _BandedLayout(t, n)
-    damping = self.settings.initial_damping
+    damping = self.settings.initial_damping if damping is None else damping
     r, jac, centre, centre_jac = self._frame_terms(targets, state, penetration)
     cost = self._total_cost(targets, state, r, centre)
     history = [cost]
@@ -363,7 +383,7 @@ class Retargeter:
       rhs[1:] -= np.einsum("tfxi,tfx->ti", a_n, slide)
       _freeze_at_limits(blocks, rhs, state[2], self.lower, self.upper)
       accepted = False
-      while damping < 1e8:
+      for _ in range(max_rejected + 1):
         step = layout.solve(blocks, rhs, damping)
         trial = self._apply(state, step)
         r_new, jac_new, centre_new, cj_new = self._frame_terms(targets, trial, penetration)
