@@ -9,6 +9,7 @@ import warnings
 from dataclasses import dataclass
 from typing import Annotated
 
+import numpy as np
 import tyro
 
 # torch warns about torch.jit.script when mjlab is imported; it says nothing about the user's run.
@@ -270,8 +271,87 @@ class Dataset:
     return self.command.run()
 
 
-# Top-level subcommands; later stages (dataset, train, eval, export, teleop) add theirs.
-COMMANDS: dict[str, type] = {"robots": Robots, "retarget": Retarget, "dataset": Dataset}
+@dataclass
+class MotionSynth:
+  """Write a synthetic human-motion corpus (walks, squats, gestures; labelled synthetic) as
+  HumanMotion npz files that `cwi retarget` reads: the default data on a machine without mocap."""
+
+  out: tyro.conf.Positional[str]
+  seed: int = 0
+  walks: int = 4
+  squats: int = 2
+  upper: int = 3
+  """Upper-body gesture clips."""
+
+  def run(self) -> int:
+    from pathlib import Path
+
+    from cwi.motion.synthetic import synthetic_corpus
+
+    clips = synthetic_corpus(self.seed, self.upper, self.walks, self.squats)
+    for motion in clips:
+      path = motion.save(Path(self.out) / f"{motion.name}.npz")
+      print(f"{path}  {motion.num_frames} frames, {motion.duration:.1f} s (synthetic)")
+    return 0
+
+
+@dataclass
+class MotionShow:
+  """Import a motion file (BVH, AMASS or HumanMotion npz) and print what was understood."""
+
+  path: tyro.conf.Positional[str]
+  mapping: str | None = None
+  """YAML skeleton mapping for BVH files that match no preset."""
+  body_models: str | None = None
+
+  def run(self) -> int:
+    from cwi.motion.human import MotionFormatError
+    from cwi.motion.load import load_human_motion
+    from cwi.motion.presets import load_mapping
+
+    try:
+      mapping = load_mapping(self.mapping) if self.mapping else None
+      motion = load_human_motion(self.path, mapping, self.body_models)
+    except MotionFormatError as err:
+      print(f"error: {err}", file=sys.stderr)
+      return 1
+    print(
+      f"{motion.name}: {motion.num_frames} frames at {motion.fps:g} fps, {motion.duration:.2f} s"
+    )
+    for key, value in motion.source.items():
+      print(f"  {key}: {value}")
+    pelvis = motion.position("pelvis")
+    print(f"  joints ({len(motion.joint_names)}): {', '.join(motion.joint_names)}")
+    print(
+      f"  pelvis height {pelvis[:, 2].min():.2f}-{pelvis[:, 2].max():.2f} m, "
+      f"travel {float(np.linalg.norm(pelvis[-1, :2] - pelvis[0, :2])):.2f} m"
+    )
+    return 0
+
+
+MotionCommand = (
+  Annotated[MotionSynth, tyro.conf.subcommand("synth")]
+  | Annotated[MotionShow, tyro.conf.subcommand("show")]
+)
+
+
+@dataclass
+class Motion:
+  """Human motion: inspect an import, generate synthetic clips."""
+
+  command: MotionCommand
+
+  def run(self) -> int:
+    return self.command.run()
+
+
+# Top-level subcommands; later stages (train, eval, export, teleop) add theirs.
+COMMANDS: dict[str, type] = {
+  "robots": Robots,
+  "motion": Motion,
+  "retarget": Retarget,
+  "dataset": Dataset,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

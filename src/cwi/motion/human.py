@@ -12,7 +12,10 @@ Conventions (every importer must meet them; `HumanMotion.validate` checks the sh
 
 from __future__ import annotations
 
+import io
+import json
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
@@ -51,6 +54,9 @@ CANONICAL_PARENTS: dict[str, str | None] = {
 knuckles), `toe` the ball of the foot, `head` the head joint (top of the neck)."""
 
 CANONICAL_JOINTS = tuple(CANONICAL_PARENTS)
+
+HUMAN_MOTION_FORMAT = 1
+"""Version of the npz layout `HumanMotion.save` writes (key `human_motion_format`)."""
 
 REQUIRED_JOINTS = (
   "pelvis",
@@ -167,3 +173,45 @@ class HumanMotion:
       rotations[:, j] = xyzw[:, [3, 0, 1, 2]]
     source = {**self.source, "resampled_from_fps": self.source.get("resampled_from_fps", self.fps)}
     return replace(self, fps=float(fps), positions=positions, rotations=rotations, source=source)
+
+  def save(self, path: str | Path) -> Path:
+    """Write as npz (atomic): fps, joint_names, positions, rotations, rest_positions, source."""
+    from cwi.files import write_file_atomic
+
+    buffer = io.BytesIO()
+    np.savez_compressed(
+      buffer,
+      human_motion_format=np.array(HUMAN_MOTION_FORMAT),
+      fps=np.array(self.fps),
+      joint_names=np.array(self.joint_names),
+      positions=self.positions.astype(np.float32),
+      rotations=self.rotations.astype(np.float32),
+      rest_positions=self.rest_positions,
+      source=np.array(json.dumps(self.source)),
+    )
+    return write_file_atomic(path, buffer.getvalue())
+
+
+def read_human_motion(path: str | Path, arrays: dict[str, np.ndarray]) -> HumanMotion:
+  """A `HumanMotion` from the arrays of an npz written by `HumanMotion.save`."""
+  version = int(arrays["human_motion_format"])
+  if version != HUMAN_MOTION_FORMAT:
+    raise MotionFormatError(
+      f"{path}: human_motion_format: {version}, expected {HUMAN_MOTION_FORMAT} (newer cwi?)"
+    )
+  for key in ("fps", "joint_names", "positions", "rotations", "rest_positions", "source"):
+    if key not in arrays:
+      raise MotionFormatError(f"{path}: {key}: missing")
+  try:
+    source = json.loads(str(arrays["source"]))
+  except ValueError as err:
+    raise MotionFormatError(f"{path}: source: not JSON ({err})") from None
+  names = tuple(str(n) for n in arrays["joint_names"])
+  return HumanMotion(
+    fps=float(arrays["fps"]),
+    joint_names=names,
+    positions=np.asarray(arrays["positions"], dtype=np.float64),
+    rotations=np.asarray(arrays["rotations"], dtype=np.float64),
+    rest_positions=np.asarray(arrays["rest_positions"], dtype=np.float64),
+    source={**source, "path": str(path)},
+  ).validate()
