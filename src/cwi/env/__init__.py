@@ -1,0 +1,2 @@
+"""The CWI environment on mjlab (issue 4; design in docs/env.md). Landed so far: the paper's reward
+kernels and their grouping (`rewards`) and the locomotion-goal sampler (`commands`)."""

@@ -1,0 +1,101 @@
+"""CWI's reward terms (paper Tab. I) as batched torch functions, and their grouping.
+
+Every term belongs to exactly one of `REWARD_GROUPS`; each group gets its own critic. The task
+terms are the paper's exponential kernels; the style term is computed by the algorithm from the
+discriminator output (`amp_style_reward`). The per-term weights below are the paper's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+REWARD_GROUPS = ("loco", "upper", "style")
+
+
+@dataclass(frozen=True)
+class RewardTermSpec:
+  name: str
+  group: str
+  weight: float
+
+  def __post_init__(self) -> None:
+    if self.group not in REWARD_GROUPS:
+      raise ValueError(f"reward term '{self.name}': group '{self.group}' not in {REWARD_GROUPS}")
+
+
+PAPER_REWARD_TERMS = (
+  RewardTermSpec("lin_vel_xy", "loco", 3.0),
+  RewardTermSpec("ang_vel_z", "loco", 2.5),
+  RewardTermSpec("base_height", "loco", 2.5),
+  RewardTermSpec("upper_dof_pos", "upper", 2.0),
+  RewardTermSpec("tri_keypoint_pos", "upper", 3.0),
+  RewardTermSpec("amp_style", "style", 2.0),
+)
+
+UPPER_DOF_SIGMA_RAD = 1.0
+"""sigma_q (the paper gives no value): over the 17 stacked upper joints, 0.2 rad on each gives
+exp(-0.68) = 0.51."""
+TRI_KEYPOINT_SIGMA_M = 0.3
+"""sigma_p (the paper gives no value): over the stacked keypoints of the K_u links (8 links x 3
+points), 5 cm on each gives exp(-0.67) = 0.51."""
+
+
+def squared_error_kernel(error_sq: torch.Tensor, sigma: float = 1.0) -> torch.Tensor:
+  """exp(-e / sigma^2) for a batch of squared errors e."""
+  return torch.exp(-error_sq / sigma**2)
+
+
+def lin_vel_xy_reward(lin_vel_xy: torch.Tensor, command_xy: torch.Tensor) -> torch.Tensor:
+  """exp(-|v_xy - v_xy^cmd|^2); (N, 2) base-frame planar velocities."""
+  return squared_error_kernel(torch.sum((lin_vel_xy - command_xy) ** 2, dim=-1))
+
+
+def ang_vel_z_reward(yaw_rate: torch.Tensor, command_yaw_rate: torch.Tensor) -> torch.Tensor:
+  """exp(-(w_z - w_z^cmd)^2); (N,)."""
+  return squared_error_kernel((yaw_rate - command_yaw_rate) ** 2)
+
+
+def base_height_reward(height: torch.Tensor, command_height: torch.Tensor) -> torch.Tensor:
+  """exp(-(h - h^cmd)^2); (N,). Note the paper's unit kernel: 10 cm off still gives 0.99."""
+  return squared_error_kernel((height - command_height) ** 2)
+
+
+def upper_dof_pos_reward(
+  q: torch.Tensor, q_ref: torch.Tensor, sigma: float = UPPER_DOF_SIGMA_RAD
+) -> torch.Tensor:
+  """exp(-|q_u - q_u^ref|^2 / sigma_q^2); (N, 17)."""
+  return squared_error_kernel(torch.sum((q - q_ref) ** 2, dim=-1), sigma)
+
+
+def tri_keypoint_reward(
+  keypoints: torch.Tensor, keypoints_ref: torch.Tensor, sigma: float = TRI_KEYPOINT_SIGMA_M
+) -> torch.Tensor:
+  """exp(-|p~ - p~^ref|^2 / sigma_p^2) over the stacked keypoints; (N, ..., 3) in the base frame."""
+  diff = (keypoints - keypoints_ref).reshape(keypoints.shape[0], -1)
+  return squared_error_kernel(torch.sum(diff**2, dim=-1), sigma)
+
+
+def amp_style_reward(discriminator_output: torch.Tensor) -> torch.Tensor:
+  """max(0, 1 - 0.25 (D - 1)^2): 1 for expert-like windows (D = 1), 0 from D <= -1."""
+  return torch.clamp(1.0 - 0.25 * (discriminator_output - 1.0) ** 2, min=0.0)
+
+
+def group_rewards(
+  terms: dict[str, torch.Tensor], specs: tuple[RewardTermSpec, ...] = PAPER_REWARD_TERMS
+) -> torch.Tensor:
+  """(N, len(REWARD_GROUPS)) weighted sums per group of the given per-term rewards (N,).
+
+  Terms missing from `terms` (e.g. the style term, which the algorithm adds) count as zero; a
+  term without a spec is an error, so nothing is summed without a group."""
+  known = {s.name: s for s in specs}
+  unknown = sorted(set(terms) - set(known))
+  if unknown:
+    raise KeyError(f"reward terms without a group: {unknown}; known: {sorted(known)}")
+  n = next(iter(terms.values())).shape[0]
+  out = torch.zeros(n, len(REWARD_GROUPS), dtype=next(iter(terms.values())).dtype)
+  for name, value in terms.items():
+    spec = known[name]
+    out[:, REWARD_GROUPS.index(spec.group)] += spec.weight * value
+  return out
