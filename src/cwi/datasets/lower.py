@@ -57,25 +57,16 @@ from cwi.datasets import (
   atomic_folder,
   base_motion,
   find_clips,
-  in_frame,
   load_clip,
-  rot6d,
 )
+from cwi.features import LOWER_STATE_FEATURES
 from cwi.files import write_file_atomic
 
 if TYPE_CHECKING:
   from cwi.robots.spec import RobotSpec
 
 LOWER_FORMAT = "cwi.lower_body_library"
-LOWER_FEATURES = (
-  "base_lin_vel",
-  "yaw_rate",
-  "base_height",
-  "joint_pos",
-  "joint_vel",
-  "body_pos",
-  "body_rot6d",
-)
+LOWER_FEATURES = LOWER_STATE_FEATURES
 AMP_WINDOW = 4
 """Frames per discriminator input (tau_t = s_{t-3:t} in the paper)."""
 Kind = Literal["walk", "squat"]
@@ -251,21 +242,29 @@ class LowerLayout:
 
 
 def lower_features(clip: LoadedClip, layout: LowerLayout) -> dict[str, np.ndarray]:
-  """m_l of every frame of a clip, float64, heading frame (see the module docstring)."""
-  motion = base_motion(clip, layout.base_body)
-  base_pos = clip.body_pos[:, clip.body_index(layout.base_body)]
+  """m_l of every frame of a clip, float64, heading frame: `cwi.features.lower_body_state`, the
+  same function the environment applies to the policy's rollouts."""
+  import torch
+
+  from cwi.features import lower_body_state
+
+  def t(array: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float64))
+
+  b = clip.body_index(layout.base_body)
   keys = [clip.body_index(n) for n in layout.key_bodies]
-  rot = np.einsum("tba,tkbc->tkac", motion.heading, clip.body_rot[:, keys])
   cols = clip.joint_columns(layout.joints)
-  return {
-    "base_lin_vel": motion.lin_vel[:, :2],
-    "yaw_rate": motion.yaw_rate[:, None],
-    "base_height": motion.height[:, None],
-    "joint_pos": clip.joint_pos[:, cols],
-    "joint_vel": clip.joint_vel[:, cols],
-    "body_pos": in_frame(motion.heading, base_pos, clip.body_pos[:, keys]),
-    "body_rot6d": rot6d(rot),
-  }
+  state = lower_body_state(
+    t(clip.body_pos[:, b]),
+    t(clip.body_rot[:, b]),
+    t(clip.body_lin_vel[:, b]),
+    t(clip.body_ang_vel[:, b]),
+    t(clip.joint_pos[:, cols]),
+    t(clip.joint_vel[:, cols]),
+    t(clip.body_pos[:, keys]),
+    t(clip.body_rot[:, keys]),
+  )
+  return {name: value.numpy() for name, value in state.items()}
 
 
 @dataclass(frozen=True)

@@ -1,2 +1,3 @@
 """The CWI environment on mjlab (issue 4; design in docs/env.md). Landed so far: the paper's reward
-kernels and their grouping (`rewards`) and the locomotion-goal sampler (`commands`)."""
+kernels and their grouping (`rewards`) and the locomotion-goal sampler (`commands`); the AMP
+lower-body state both the env and M_l use is `cwi.features.lower_body_state`."""
