@@ -330,10 +330,6 @@ class Retargeter:
     )
     return Retargeter(self.robot, weights, self.settings)
 
-  def penetration_depth(self, state) -> float:
-    points = self._evaluate(*state)[2]
-    return float(max(0.0, -points[:, self.corner_index, 2].min()))
-
   def _iterate(
     self,
     targets: Targets,
