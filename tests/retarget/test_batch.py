@@ -132,3 +132,19 @@ def test_shards_split_the_sorted_files(inputs: Path, tmp_path: Path) -> None:
 def test_output_may_not_overwrite_input(inputs: Path) -> None:
   with pytest.raises(ValueError, match="overwrite"):
     find_jobs([inputs / "bad_shapes.npz"], inputs)
+
+
+def test_large_batches_show_the_worst_clips_and_statistics() -> None:
+  from cwi.retarget.batch import SUMMARY_COLUMNS, JobResult, format_summary
+
+  def quality(error: float) -> dict[str, float]:
+    return {key: 1.0 for key, _, _ in SUMMARY_COLUMNS} | {"key_error_mean_mm": error}
+
+  results = [JobResult(f"/in/c{i:02d}.bvh", "", "done", 1.0, quality(float(i))) for i in range(30)]
+  results.append(JobResult("/in/bad.bvh", "", "failed", error="/in/bad.bvh: broken"))
+  text = format_summary(results, max_rows=3)
+  rows = [line.split()[0] for line in text.splitlines()[2:5]]
+  assert rows == ["c29.bvh", "c28.bvh", "c27.bvh"]
+  assert "[mean]" in text and "[max]" in text and "FAILED /in/bad.bvh: broken" in text
+  mean_row = next(line for line in text.splitlines() if line.startswith("[mean]"))
+  assert "14.5" in mean_row  # mean of 0..29

@@ -70,18 +70,21 @@ def find_jobs(inputs: Iterable[str | Path], out_dir: Path) -> list[Job]:
   return sorted(jobs.values(), key=lambda j: str(j.source))
 
 
-def is_valid_output(job: Job, robot: str) -> bool:
-  """An existing output that loads, is for this robot and was made from this source."""
+def valid_output_quality(job: Job, robot: str) -> dict[str, float] | None:
+  """The quality figures of an existing output that loads, is for this robot and was made from
+  this source; None if there is no such output (missing, damaged, other robot or source)."""
   if not job.output.exists():
-    return False
+    return None
   from cwi.retarget.clip import load_clip_arrays
 
   try:
     arrays = load_clip_arrays(job.output)
   except Exception:
-    return False
+    return None
   meta = arrays["meta"]
-  return meta.get("robot") == robot and meta.get("source", {}).get("path") == str(job.source)
+  if meta.get("robot") != robot or meta.get("source", {}).get("path") != str(job.source):
+    return None
+  return arrays["quality"]
 
 
 # Worker side: one pipeline per process, built on first use.
@@ -134,8 +137,9 @@ def run_batch(
   """Run jobs (skipping valid outputs), yielding results as they finish."""
   todo = []
   for job in jobs:
-    if is_valid_output(job, robot):
-      yield JobResult(str(job.source), str(job.output), "skipped")
+    existing = valid_output_quality(job, robot)
+    if existing is not None:
+      yield JobResult(str(job.source), str(job.output), "skipped", quality=existing)
     else:
       todo.append(job)
   options = {"robot": robot, "fps": fps, "mapping": mapping, "body_models": body_models}
@@ -174,19 +178,43 @@ SUMMARY_COLUMNS = (
 )
 
 
-def format_summary(results: list[JobResult]) -> str:
-  """A plain-text table, one row per clip, failures with their reasons at the end."""
-  name_width = max([len(Path(r.source).name) for r in results] + [4])
+MAX_SUMMARY_ROWS = 40
+"""Above this many clips the table shows the worst ones (by mean key error) and column
+statistics over all clips; summary.json always has every clip."""
+
+
+def format_summary(results: list[JobResult], max_rows: int = MAX_SUMMARY_ROWS) -> str:
+  """A plain-text table, one row per clip (or the worst and the statistics for large batches),
+  failures with their reasons at the end."""
+  measured = [r for r in results if r.quality]
+  rows = sorted(results, key=lambda r: r.source)
+  if len(rows) > max_rows:
+    rows = sorted(measured, key=lambda r: -r.quality.get("key_error_mean_mm", 0.0))[:max_rows]
+  name_width = max([len(Path(r.source).name) for r in rows] + [8])
+  widths = [max(len(title), 6) for _, title, _ in SUMMARY_COLUMNS]
   header = f"{'clip':<{name_width}}  {'status':<7}" + "".join(
-    f"  {title:>{max(len(title), 6)}}" for _, title, _ in SUMMARY_COLUMNS
+    f"  {title:>{w}}" for (_, title, _), w in zip(SUMMARY_COLUMNS, widths, strict=True)
   )
   lines = [header, "-" * len(header)]
-  for r in sorted(results, key=lambda r: r.source):
-    row = f"{Path(r.source).name:<{name_width}}  {r.status:<7}"
-    for key, title, fmt in SUMMARY_COLUMNS:
-      value = fmt.format(r.quality[key]) if key in r.quality else "-"
-      row += f"  {value:>{max(len(title), 6)}}"
-    lines.append(row)
+
+  def row(label: str, status: str, values: dict[str, float]) -> str:
+    cells = "".join(
+      f"  {fmt.format(values[key]) if key in values else '-':>{w}}"
+      for (key, _, fmt), w in zip(SUMMARY_COLUMNS, widths, strict=True)
+    )
+    return f"{label:<{name_width}}  {status:<7}{cells}"
+
+  lines += [row(Path(r.source).name, r.status, r.quality) for r in rows]
+  if len(results) > max_rows and measured:
+    lines.append(
+      f"(the {len(rows)} clips with the largest mean error of {len(results)}; all in summary.json)"
+    )
+    for label, reduce in (("mean", lambda v: sum(v) / len(v)), ("max", max)):
+      stats = {
+        key: reduce([r.quality[key] for r in measured if key in r.quality])
+        for key, _, _ in SUMMARY_COLUMNS
+      }
+      lines.append(row(f"[{label}]", "", stats))
   counts = {s: sum(r.status == s for r in results) for s in ("done", "skipped", "failed")}
   frames = sum(r.quality.get("frames", 0) for r in results if r.status == "done")
   seconds = sum(r.seconds for r in results if r.status == "done")
