@@ -87,14 +87,6 @@ class Solution:
   cost_history: list[float]
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-  out = np.zeros((*v.shape, 3))
-  out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-  out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-  out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-  return out
-
-
 def _rotvec(m: np.ndarray) -> np.ndarray:
   return Rotation.from_matrix(m.reshape(-1, 3, 3)).as_rotvec().reshape(*m.shape[:-2], 3)
 
@@ -172,17 +164,32 @@ class Retargeter:
   def _point_jacobian(self, points, root_pos, axes, anchors) -> np.ndarray:
     """(T, P, 3, n) d point / d unknowns: base translation, base rotation, ancestor hinges only."""
     t, p = points.shape[:2]
-    jac = np.zeros((t, p, 3, self.n))
-    jac[..., :3] = np.eye(3)
-    jac[..., 3:6] = -_skew(points - root_pos[:, None])
+    n = self.n
+    jac = np.zeros((t, p * 3 * n))
+    # Flat column index of entry (point, row, unknown) is (point * 3 + row) * n + unknown: every
+    # block below is one integer-indexed write (mixed slicing/fancy indexing is several times
+    # slower on these shapes).
+    rows = np.arange(p)[:, None] * 3 + np.arange(3)[None]
+    jac[:, (rows * n + np.arange(3)[None]).ravel()] = 1.0
+    lever = points - root_pos[:, None]
+    x, y, z = lever[..., 0], lever[..., 1], lever[..., 2]
+    # -[lever]x: row 0 (0, z, -y), row 1 (-z, 0, x), row 2 (y, -x, 0).
+    for row, col, value in ((0, 4, z), (0, 5, -y), (1, 3, -z), (1, 5, x), (2, 3, y), (2, 4, -x)):
+      jac[:, (np.arange(p) * 3 + row) * n + col] = value
     # axis x (point - anchor) for the (point, joint) pairs where the joint moves the point; a
     # humanoid point has 6-10 ancestor joints of 31, so this is a quarter of the dense product.
     pi, ji = self.pair_point, self.pair_joint
-    ax = axes[:, ji]
-    lever = points[:, pi] - anchors[:, ji]
-    # Mixed basic/advanced indexing puts the pair axis first.
-    jac[:, pi, :, 6 + ji] = np.swapaxes(np.cross(ax, lever), 0, 1)
-    return jac
+    a = axes[:, ji]
+    d = points[:, pi] - anchors[:, ji]
+    for row, value in enumerate(
+      (
+        a[..., 1] * d[..., 2] - a[..., 2] * d[..., 1],
+        a[..., 2] * d[..., 0] - a[..., 0] * d[..., 2],
+        a[..., 0] * d[..., 1] - a[..., 1] * d[..., 0],
+      )
+    ):
+      jac[:, (pi * 3 + row) * n + 6 + ji] = value
+    return jac.reshape(t, p, 3, n)
 
   def _hand_frames(self, body_rot):
     hands = np.array(self.robot.hand_bodies)
@@ -191,18 +198,22 @@ class Retargeter:
   # Residuals.
 
   def _frame_terms(self, targets: Targets, state, penetration: float | None = None):
-    """Per-frame residuals r (T, m) and Jacobians of the modelled quantity (T, m, n)."""
+    """Per-frame residuals r (T, m) and Jacobians of the modelled quantity (T, rows, n); the
+    last n entries of r are the diagonal terms (`diag_weight`), which have no Jacobian rows."""
     penetration = self.weights.ground_penetration if penetration is None else penetration
     root_pos, root_rot, q = state
     w = self.weights
     _, body_rot, points, axes, anchors = self._evaluate(root_pos, root_rot, q)
     jac = self._point_jacobian(points, root_pos, axes, anchors)
-    t = len(q)
-    rows_r, rows_j = [], []
+    t, n, k = len(q), self.n, self.num_key
+    # Rows: key points (3 k), hand orientations (6), sole corners (8), foot heading (4).
+    rows = 3 * k + 6 + 8 + 4
+    r = np.empty((t, rows + n))
+    jr = np.empty((t, rows, n))
     # Key points.
     kw = self.key_weights[None, :, None]
-    rows_r.append((kw * (targets.points - points[:, : self.num_key])).reshape(t, -1))
-    rows_j.append((kw[..., None] * jac[:, : self.num_key]).reshape(t, -1, self.n))
+    r[:, : 3 * k] = (kw * (targets.points - points[:, :k])).reshape(t, -1)
+    jr[:, : 3 * k] = (kw[..., None] * jac[:, :k]).reshape(t, -1, n)
     # Hand orientations: rotation vector e of target * current^T, with a robust (Geman-McClure)
     # weight 1 / sqrt(1 + |e|^2 / c^2): a twist the arm's joint ranges cannot give (or a glitch in
     # the capture's hand rotation) then stops pulling the elbows and wrists off their targets.
@@ -210,36 +221,39 @@ class Retargeter:
     err = _rotvec(targets.hand_frames @ np.swapaxes(frames, -1, -2))
     robust = 1.0 / np.sqrt(1.0 + np.sum(err**2, axis=-1) / w.hand_orientation_scale**2)
     hand_w = w.hand_orientation * robust[..., None]
-    hand_jac = np.zeros((t, 2, 3, self.n))
+    hand_jac = jr[:, 3 * k : 3 * k + 6].reshape(t, 2, 3, n)
+    hand_jac[..., :3] = 0.0
     hand_jac[..., 3:6] = np.eye(3)
     hands = np.array(self.robot.hand_bodies)
     hand_jac[..., 6:] = (axes[:, None] * self.mask[hands][None, :, :, None]).transpose(0, 1, 3, 2)
-    rows_r.append((hand_w * err).reshape(t, -1))
-    rows_j.append((hand_w[..., None] * hand_jac).reshape(t, -1, self.n))
+    hand_jac *= hand_w[..., None]
+    r[:, 3 * k : 3 * k + 6] = (hand_w * err).reshape(t, -1)
     # Sole corners: on the ground in stance, never below it.
+    c0 = 3 * k + 6
     corner_z = points[:, self.corner_index, 2]
     contact = targets.contact[:, :, None]
     cw = np.where(corner_z < 0.0, penetration, np.where(contact, w.sole_contact, 0.0))
-    rows_r.append((cw * -corner_z).reshape(t, -1))
-    rows_j.append((cw[..., None] * jac[:, self.corner_index, 2]).reshape(t, -1, self.n))
+    r[:, c0 : c0 + 8] = (cw * -corner_z).reshape(t, -1)
+    jr[:, c0 : c0 + 8] = (cw[..., None] * jac[:, self.corner_index, 2]).reshape(t, -1, n)
     # Foot heading: the toe-front point ahead of the ankle along the human foot direction.
     ankle_xy = points[:, self.ankle_index, :2]
     toe_target = ankle_xy + self.toe_reach[None, :, None] * targets.toe_directions
     known = (np.abs(targets.toe_directions).sum(-1, keepdims=True) > 0) * w.foot_heading
     toe_xy = points[:, self.toe_index, :2]
-    rows_r.append((known * (toe_target - toe_xy)).reshape(t, -1))
+    r[:, c0 + 8 : rows] = (known * (toe_target - toe_xy)).reshape(t, -1)
     toe_jac = jac[:, self.toe_index, :2] - jac[:, self.ankle_index, :2]
-    rows_j.append((known[..., None] * toe_jac).reshape(t, -1, self.n))
+    jr[:, c0 + 8 : rows] = (known[..., None] * toe_jac).reshape(t, -1, n)
     # Terms whose Jacobian is a weighted identity go straight onto the diagonal (`diag_weight`):
     # the base orientation towards the human pelvis, and a weak prior towards q0 (joints the
     # targets leave free, e.g. the head, stay neutral).
-    diag = np.zeros((t, self.n))
+    diag = r[:, rows:]
+    diag[:, :3] = 0.0
     diag[:, 3:6] = _rotvec(targets.pelvis_frames @ np.swapaxes(root_rot, -1, -2))
     diag[:, 6:] = self.q0 - q
-    r = np.concatenate([*rows_r, self.diag_weight * diag], axis=1)
+    diag *= self.diag_weight
     centre = points[:, self.corner_index].mean(axis=2)
     centre_jac = jac[:, self.corner_index].mean(axis=2)
-    return r, np.concatenate(rows_j, 1), centre, centre_jac
+    return r, jr, centre, centre_jac
 
   def _velocities(self, state) -> np.ndarray:
     """(T-1, n) per-frame differences of the unknowns (orientation: relative rotation vector)."""
