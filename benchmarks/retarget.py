@@ -63,10 +63,14 @@ def batch(data: Path, robot: str, workers: int) -> None:
     elapsed = time.perf_counter() - start
   frames = sum(r.quality.get("frames", 0) for r in results)
   failed = [r for r in results if r.status == "failed"]
+  # Worker time excludes process start-up (importing torch and mujoco, building the robot):
+  # what a corpus of thousands of clips sees per core.
+  busy = sum(r.seconds for r in results) / workers
   print(
     f"\n{robot}: batch of {len(jobs)} clips, {workers} workers: {frames} frames in "
     f"{elapsed:.1f} s wall (process start-up and file writing included): "
-    f"{frames / elapsed:.0f} frames/s; {len(failed)} failed"
+    f"{frames / elapsed:.0f} frames/s; steady state {frames / busy:.0f} frames/s; "
+    f"{len(failed)} failed"
   )
 
 

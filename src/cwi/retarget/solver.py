@@ -213,7 +213,8 @@ class Retargeter:
     # Key points.
     kw = self.key_weights[None, :, None]
     r[:, : 3 * k] = (kw * (targets.points - points[:, :k])).reshape(t, -1)
-    jr[:, : 3 * k] = (kw[..., None] * jac[:, :k]).reshape(t, -1, n)
+    # One pass straight into the output (a temporary of this size costs as much again).
+    np.multiply(jac[:, :k], kw[..., None], out=jr[:, : 3 * k].reshape(t, k, 3, n))
     # Hand orientations: rotation vector e of target * current^T, with a robust (Geman-McClure)
     # weight 1 / sqrt(1 + |e|^2 / c^2): a twist the arm's joint ranges cannot give (or a glitch in
     # the capture's hand rotation) then stops pulling the elbows and wrists off their targets.
@@ -234,7 +235,9 @@ class Retargeter:
     contact = targets.contact[:, :, None]
     cw = np.where(corner_z < 0.0, penetration, np.where(contact, w.sole_contact, 0.0))
     r[:, c0 : c0 + 8] = (cw * -corner_z).reshape(t, -1)
-    jr[:, c0 : c0 + 8] = (cw[..., None] * jac[:, self.corner_index, 2]).reshape(t, -1, n)
+    np.multiply(
+      jac[:, self.corner_index, 2], cw[..., None], out=jr[:, c0 : c0 + 8].reshape(t, 2, 4, n)
+    )
     # Foot heading: the toe-front point ahead of the ankle along the human foot direction.
     ankle_xy = points[:, self.ankle_index, :2]
     toe_target = ankle_xy + self.toe_reach[None, :, None] * targets.toe_directions
@@ -367,30 +370,36 @@ class Retargeter:
     cost = self._total_cost(targets, state, r, centre)
     history = [cost]
     for _ in range(max_iterations):
-      # Normal equations, blocks H[t+k, t] for k = 0, 1, 2.
-      blocks = [np.zeros((t - k, n, n)) for k in range(3)]
+      # Normal equations: blocks H[t, t] and H[t+1, t] (n x n), and the diagonal of H[t+2, t]
+      # (only the acceleration terms reach two frames apart).
       rows = jac.shape[1]
       jac32 = jac.astype(np.float32)
-      blocks[0] += np.swapaxes(jac32, 1, 2) @ jac32
-      blocks[0][:, np.arange(n), np.arange(n)] += self.diag_weight**2
-      rhs = (np.swapaxes(jac, 1, 2) @ r[:, :rows, None])[..., 0] + self.diag_weight * r[:, rows:]
+      diag = np.arange(n)
+      blocks = [
+        (np.swapaxes(jac32, 1, 2) @ jac32).astype(np.float64),
+        np.zeros((t - 1, n, n)),
+        np.zeros((t - 2, n)),
+      ]
       smooth = [w.velocity**2 * d1[k] + w.acceleration**2 * d2[k] for k in range(3)]
-      for k in range(3):
-        blocks[k] += smooth[k][:, None, None] * np.eye(n)
+      blocks[0][:, diag, diag] += self.diag_weight**2 + smooth[0][:, None]
+      blocks[1][:, diag, diag] += smooth[1][:, None]
+      blocks[2] += smooth[2][:, None]
+      rhs = (np.swapaxes(jac, 1, 2) @ r[:, :rows, None])[..., 0] + self.diag_weight * r[:, rows:]
       v = self._velocities(state)
       rhs -= w.velocity**2 * _difference_transpose(v, 1)
       rhs -= w.acceleration**2 * _difference_transpose(np.diff(v, axis=0), 2)
+      # Skating residual s = w (c[t+1] - c[t]) per foot couples frames t and t+1.
       slide_w = self._slide_weight(targets)
       cj = centre_jac[..., :2, :]
-      # Skating residual s = w (c[t+1] - c[t]) per foot couples frames t and t+1.
-      slide = slide_w[..., None] * np.diff(centre[..., :2], axis=0)
-      a_t = slide_w[..., None, None] * cj[:-1]
-      a_n = slide_w[..., None, None] * cj[1:]
-      blocks[0][:-1] += np.einsum("tfxi,tfxj->tij", a_t, a_t)
-      blocks[0][1:] += np.einsum("tfxi,tfxj->tij", a_n, a_n)
-      blocks[1] -= np.einsum("tfxi,tfxj->tij", a_n, a_t)
-      rhs[:-1] += np.einsum("tfxi,tfx->ti", a_t, slide)
-      rhs[1:] -= np.einsum("tfxi,tfx->ti", a_n, slide)
+      slide = (slide_w[..., None] * np.diff(centre[..., :2], axis=0)).reshape(t - 1, 4, 1)
+      a_t = (slide_w[..., None, None] * cj[:-1]).reshape(t - 1, 4, n)
+      a_n = (slide_w[..., None, None] * cj[1:]).reshape(t - 1, 4, n)
+      a_t_T, a_n_T = np.swapaxes(a_t, 1, 2), np.swapaxes(a_n, 1, 2)
+      blocks[0][:-1] += a_t_T @ a_t
+      blocks[0][1:] += a_n_T @ a_n
+      blocks[1] -= a_n_T @ a_t
+      rhs[:-1] += (a_t_T @ slide)[..., 0]
+      rhs[1:] -= (a_n_T @ slide)[..., 0]
       _freeze_at_limits(blocks, rhs, state[2], self.lower, self.upper)
       accepted = False
       for _ in range(max_rejected + 1):
@@ -510,7 +519,7 @@ def _freeze_at_limits(blocks, rhs, q, lower, upper) -> None:
   t_idx, d_idx = np.nonzero(frozen)
   blocks[0][t_idx, d_idx, d_idx] = 1.0
   blocks[1] *= keep[1:, :, None] & keep[:-1, None, :]
-  blocks[2] *= keep[2:, :, None] & keep[:-2, None, :]
+  blocks[2] *= keep[2:] & keep[:-2]
 
 
 class _BandedLayout:
@@ -543,7 +552,9 @@ class _BandedLayout:
     # cost that accepts or rejects it is evaluated in double precision).
     ab = np.zeros((self.bandwidth + 1) * size, dtype=np.float32)
     for k, block in enumerate(blocks):
-      ab[self.flat[k]] = block.reshape(len(block), -1)[:, self.kept[k]].ravel()
+      # blocks[2] comes as its diagonal only (t - 2, n).
+      values = block if block.ndim == 2 else block.reshape(len(block), -1)[:, self.kept[k]]
+      ab[self.flat[k]] = values.ravel()
     ab[self.diagonal] *= 1.0 + damping
     ab[self.diagonal] += damping * 1e-6
     ab = ab.reshape(self.bandwidth + 1, size)
