@@ -26,8 +26,16 @@ class _Level:
   offset_rot: torch.Tensor
   joint_index: torch.Tensor
   """Index into q of each body's hinge; -1 for welded bodies."""
-  axis: torch.Tensor
   anchor: torch.Tensor
+  # Derived once at build time rather than per call:
+  hinge: torch.Tensor
+  """Bodies of this level that have a hinge."""
+  has_hinge: bool
+  axis_skew: torch.Tensor
+  """[axis]x and its square, for Rodrigues' formula."""
+  axis_skew_sq: torch.Tensor
+  has_anchor: bool
+  """Whether any hinge is anchored off its body origin."""
 
 
 class RobotKinematics:
@@ -87,6 +95,7 @@ class RobotKinematics:
       joints = [joint_of_body.get(b, -1) for b in level_bodies]
       axes = [model.jnt_axis[hinges[j]] if j >= 0 else np.zeros(3) for j in joints]
       anchors = [model.jnt_pos[hinges[j]] if j >= 0 else np.zeros(3) for j in joints]
+      skew = _skew(torch.tensor(np.asarray(axes), dtype=dtype))
       self._levels.append(
         _Level(
           bodies=torch.tensor([b - 1 for b in level_bodies]),
@@ -96,8 +105,12 @@ class RobotKinematics:
           offset_pos=torch.tensor(model.body_pos[level_bodies], dtype=dtype),
           offset_rot=torch.tensor(rots.reshape(-1, 3, 3), dtype=dtype),
           joint_index=torch.tensor(joints),
-          axis=torch.tensor(np.asarray(axes), dtype=dtype),
           anchor=torch.tensor(np.asarray(anchors), dtype=dtype),
+          hinge=torch.tensor(joints) >= 0,
+          has_hinge=any(j >= 0 for j in joints),
+          axis_skew=skew,
+          axis_skew_sq=skew @ skew,
+          has_anchor=bool(np.any(np.asarray(anchors) != 0)),
         )
       )
     self._order = torch.tensor(
@@ -139,16 +152,14 @@ class RobotKinematics:
       parent_rot = rot_levels[-1][:, level.parent_slots]
       fixed_rot = parent_rot @ level.offset_rot
       pos = parent_pos + torch.einsum("nbij,bj->nbi", parent_rot, level.offset_pos)
-      hinge = level.joint_index >= 0
-      if bool(hinge.any()):
-        angle = torch.zeros(n, len(level.joint_index), dtype=q.dtype)
-        angle = torch.where(hinge, q[:, level.joint_index.clamp(min=0)], angle)
-        k = _skew(level.axis)
+      if level.has_hinge:
+        angle = torch.where(level.hinge, q[:, level.joint_index.clamp(min=0)], 0.0)
         s, c = torch.sin(angle)[..., None, None], torch.cos(angle)[..., None, None]
-        joint_rot = eye + s * k + (1.0 - c) * (k @ k)
+        joint_rot = eye + s * level.axis_skew + (1.0 - c) * level.axis_skew_sq
         rot = fixed_rot @ joint_rot
-        # A hinge anchored away from the body origin moves the origin as it turns.
-        pos = pos + torch.einsum("nbij,bj->nbi", fixed_rot - rot, level.anchor)
+        if level.has_anchor:
+          # A hinge anchored away from the body origin moves the origin as it turns.
+          pos = pos + torch.einsum("nbij,bj->nbi", fixed_rot - rot, level.anchor)
       else:
         rot = fixed_rot.expand(n, -1, -1, -1)
       pos_levels.append(pos)
