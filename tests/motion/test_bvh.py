@@ -137,3 +137,14 @@ def test_real_cmu_clips_parse_with_their_documented_frames():
     if _category == "walk":
       head, foot = clip.joint_names.index("Head"), clip.joint_names.index("LeftFoot")
       assert np.all(pos[:, head, 1] > pos[:, foot, 1]), stem
+
+
+def test_euler_matrices_match_scipy_intrinsic_convention() -> None:
+  from scipy.spatial.transform import Rotation
+
+  from cwi.motion.bvh import euler_matrices
+
+  angles = np.random.default_rng(0).uniform(-180, 180, (200, 3))
+  for order in ("ZYX", "XYZ", "YXZ", "ZXY", "XZY", "YZX"):
+    want = Rotation.from_euler(order, angles, degrees=True).as_matrix()
+    np.testing.assert_allclose(euler_matrices(angles, order), want, atol=1e-12)

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from cwi.motion.human import MotionFormatError
 from cwi.motion.kinematics import chain_forward_kinematics, matrices_to_wxyz
@@ -59,33 +58,53 @@ class BvhClip:
   def is_end_site(self, joint: int) -> bool:
     return self.joint_names[joint].endswith("_end") and self.rotation_orders[joint] == ""
 
-  def local_rotations(self) -> Rotation:
-    """(T, J) local rotations as one flat scipy Rotation of length T*J (frame-major)."""
+  def local_matrices(self) -> np.ndarray:
+    """(T, J, 3, 3) local rotation matrices (identity for joints without rotation channels)."""
     t, j = self.num_frames, len(self.joint_names)
-    quats = np.zeros((t, j, 4))
-    quats[..., 3] = 1.0
+    out = np.tile(np.eye(3), (t, j, 1, 1))
     for order in set(self.rotation_orders) - {""}:
       cols = [i for i, o in enumerate(self.rotation_orders) if o == order]
-      rot = Rotation.from_euler(order, self.rotations_deg[:, cols].reshape(-1, 3), degrees=True)
-      quats[:, cols] = rot.as_quat().reshape(t, len(cols), 4)
-    return Rotation.from_quat(quats.reshape(-1, 4))
+      out[:, cols] = euler_matrices(self.rotations_deg[:, cols], order)
+    return out
+
+  def forward_kinematics_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+    """Global joint positions (T, J, 3) in file units and rotation matrices (T, J, 3, 3)."""
+    return chain_forward_kinematics(self.parents, self.translations, self.local_matrices())
 
   def forward_kinematics(self) -> tuple[np.ndarray, np.ndarray]:
     """Global joint positions (T, J, 3) in file units and global rotations (T, J, 4) wxyz."""
-    t, j = self.num_frames, len(self.joint_names)
-    local = self.local_rotations().as_matrix().reshape(t, j, 3, 3)
-    pos, rot = chain_forward_kinematics(self.parents, self.translations, local)
+    pos, rot = self.forward_kinematics_matrices()
     return pos, matrices_to_wxyz(rot)
+
+
+_AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
+
+
+def euler_matrices(angles_deg: np.ndarray, order: str) -> np.ndarray:
+  """(..., 3, 3) = R_a(angle0) R_b(angle1) R_c(angle2) for intrinsic order 'abc' (e.g. 'ZYX'):
+  BVH's convention, as scipy's `Rotation.from_euler` with upper-case axes (tested against it)."""
+  rad = np.radians(angles_deg)
+  result = None
+  for k, axis in enumerate(order):
+    c, s = np.cos(rad[..., k]), np.sin(rad[..., k])
+    m = np.zeros((*rad.shape[:-1], 3, 3))
+    i = _AXIS_INDEX[axis]
+    j, k2 = (i + 1) % 3, (i + 2) % 3
+    m[..., i, i] = 1.0
+    m[..., j, j] = c
+    m[..., k2, k2] = c
+    m[..., j, k2] = -s
+    m[..., k2, j] = s
+    result = m if result is None else result @ m
+  return result
 
 
 class _Tokens:
   """Whitespace tokens with their line numbers, for error messages."""
 
-  def __init__(self, path: Path, text: str) -> None:
+  def __init__(self, path: Path, lines: list[str]) -> None:
     self.path = path
-    self.items = [
-      (tok, n) for n, line in enumerate(text.splitlines(), start=1) for tok in line.split()
-    ]
+    self.items = [(tok, n) for n, line in enumerate(lines, start=1) for tok in line.split()]
     self.i = 0
 
   def line(self) -> int:
@@ -123,7 +142,14 @@ def read_bvh(path: str | Path) -> BvhClip:
     text = path.read_text(encoding="utf-8", errors="replace")
   except OSError as err:
     raise BvhFormatError(f"{path}: cannot read the file ({err.strerror})") from err
-  tokens = _Tokens(path, text)
+  # The hierarchy and the MOTION header go through the tokenizer (line numbers for errors); the
+  # frame values, nearly all of a file, are split and converted in one go.
+  lines = text.splitlines()
+  header_end = next(
+    (n + 1 for n, line in enumerate(lines) if line.lstrip().startswith("Frame Time:")), len(lines)
+  )
+  tokens = _Tokens(path, lines[:header_end])
+  motion_lines = lines[header_end:]
   names: list[str] = []
   parents: list[int] = []
   offsets: list[tuple[float, float, float]] = []
@@ -190,21 +216,26 @@ def read_bvh(path: str | Path) -> BvhClip:
     raise BvhFormatError(f"{path}: Frame Time must be positive, got {frame_time}")
 
   width = sum(len(c) for c in channels)
-  values = tokens.items[tokens.i :]
+  leftover = [v for v, _ in tokens.items[tokens.i :]]  # values on the Frame Time line, if any
+  values = leftover + " ".join(motion_lines).split()
   if len(values) != num_frames * width:
     raise BvhFormatError(
       f"{path}: MOTION has {len(values)} values, expected Frames ({num_frames}) x channels "
       f"({width}) = {num_frames * width}"
     )
   try:
-    data = np.array([float(v) for v, _ in values]).reshape(num_frames, width)
+    data = np.array(values, dtype=np.float64).reshape(num_frames, width)
   except ValueError:
-    bad = next((v, n) for v, n in values if not _is_float(v))
-    raise BvhFormatError(f"{path}: line {bad[1]}: expected a number, found '{bad[0]}'") from None
-  if not np.all(np.isfinite(data)):
-    first = int(np.flatnonzero(~np.isfinite(data.ravel()))[0])
+    index = next(i for i, v in enumerate(values) if not _is_float(v))
     raise BvhFormatError(
-      f"{path}: line {values[first][1]}: expected a finite number, found '{values[first][0]}'"
+      f"{path}: line {_motion_line(index, leftover, motion_lines, header_end)}: expected a "
+      f"number, found '{values[index]}'"
+    ) from None
+  if not np.all(np.isfinite(data)):
+    index = int(np.flatnonzero(~np.isfinite(data.ravel()))[0])
+    raise BvhFormatError(
+      f"{path}: line {_motion_line(index, leftover, motion_lines, header_end)}: expected a "
+      f"finite number, found '{values[index]}'"
     )
 
   num_joints = len(names)
@@ -237,6 +268,19 @@ def read_bvh(path: str | Path) -> BvhClip:
     translations=translations,
     frame_time=frame_time,
   )
+
+
+def _motion_line(index: int, leftover: list[str], motion_lines: list[str], header_end: int) -> int:
+  """Line number of the index-th frame value (only computed for error messages)."""
+  if index < len(leftover):
+    return header_end
+  index -= len(leftover)
+  for n, line in enumerate(motion_lines, start=header_end + 1):
+    count = len(line.split())
+    if index < count:
+      return n
+    index -= count
+  return header_end + len(motion_lines)
 
 
 def _is_float(token: str) -> bool:

@@ -34,7 +34,7 @@ from cwi.motion.human import (
   HumanMotion,
   MotionFormatError,
 )
-from cwi.motion.kinematics import matrices_to_wxyz, wxyz_to_matrix
+from cwi.motion.kinematics import matrices_to_wxyz
 
 
 class UnknownSkeletonError(MotionFormatError):
@@ -289,7 +289,7 @@ def human_motion_from_bvh(clip: BvhClip, mapping: SkeletonMapping | None = None)
       f"{where}: skeleton: mapping '{mapping.name}' finds no joint for {missing}; "
       f"joints in the file: {', '.join(clip.joint_names)}"
     )
-  pos_file, quat_file = clip.forward_kinematics()
+  pos_file, rot_file = clip.forward_kinematics_matrices()
   rest_clip = BvhClip(
     path=clip.path,
     joint_names=clip.joint_names,
@@ -350,7 +350,7 @@ def human_motion_from_bvh(clip: BvhClip, mapping: SkeletonMapping | None = None)
   index = [found[n] for n in names]
   positions = np.einsum("ab,tjb->tja", world, pos_file[:, index]) * scale
   rest = (rest_file[index] @ rest_frame.T) * scale
-  global_rot = wxyz_to_matrix(quat_file[:, index])
+  global_rot = rot_file[:, index]
   rotations = matrices_to_wxyz(world @ global_rot @ rest_frame.T)
   return HumanMotion(
     fps=clip.fps,
