@@ -1,3 +1,4 @@
 """The CWI environment on mjlab (issue 4; design in docs/env.md). Landed so far: the paper's reward
-kernels and their grouping (`rewards`) and the locomotion-goal sampler (`commands`); the AMP
-lower-body state both the env and M_l use is `cwi.features.lower_body_state`."""
+kernels and their grouping (`rewards`), the locomotion-goal sampler (`commands`), adaptive
+start-frame sampling over M_u (`sampling`), the synthetic default dataset and expert AMP windows
+(`data`); the AMP lower-body state both the env and M_l use is `cwi.features.lower_body_state`."""
