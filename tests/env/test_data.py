@@ -49,3 +49,39 @@ def test_expert_windows_stay_within_clips(dataset) -> None:
 def test_cache_dir_follows_the_environment(monkeypatch, tmp_path) -> None:
   monkeypatch.setenv("CWI_CACHE_DIR", str(tmp_path))
   assert synthetic_dataset_dir("g1").parent == tmp_path / "synthetic_datasets"
+
+
+def test_upper_reference_on_device_matches_the_library(dataset) -> None:
+  from cwi.env.reference import UpperReference
+
+  ref = UpperReference(dataset / "upper", split="all")
+  lib = UpperBodyLibrary(dataset / "upper", split="all")
+  assert ref.num_frames == lib.num_frames and ref.bytes_per_frame == 248
+  index = torch.tensor([0, 17, lib.num_frames - 1])
+  got = ref.frames(index)
+  for name in ("joint_pos", "hand_keypoints", "body_pos"):
+    want = torch.as_tensor(np.asarray(lib.feature(name)[index.numpy()], dtype=np.float32))
+    assert torch.equal(got[name], want)
+  # K_u keypoints recomputed from the link poses agree with the stored ones to float16 rounding.
+  stored = torch.as_tensor(
+    np.asarray(lib.feature("body_keypoints")[index.numpy()], dtype=np.float32)
+  )
+  assert torch.allclose(got["body_keypoints"], stored, atol=2e-3)
+
+
+def test_advancing_stops_at_the_clip_end(dataset) -> None:
+  from cwi.env.reference import UpperReference
+
+  ref = UpperReference(dataset / "upper", split="all")
+  end = int(ref.clip_offsets[1])
+  nxt, ended = ref.advance(torch.tensor([0, end - 2, end - 1]))
+  assert nxt.tolist() == [1, end - 1, end - 1] and ended.tolist() == [False, False, True]
+
+
+def test_rot6d_twins_agree() -> None:
+  from cwi.datasets import rot6d_to_matrix
+  from cwi.env.reference import rot6d_to_matrix_torch
+
+  six = np.random.default_rng(0).normal(size=(50, 6))
+  want = rot6d_to_matrix(six)
+  assert np.allclose(rot6d_to_matrix_torch(torch.as_tensor(six)).numpy(), want, atol=1e-12)
