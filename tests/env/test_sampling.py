@@ -53,3 +53,8 @@ def test_kernel_leans_back_but_not_across_clips() -> None:
   s.step()
   p = s.probabilities()
   assert p[6] > p[5] > p[4] > 0 and p[7] == 0  # leans towards the bins just before
+
+
+def test_zero_requests_give_empty_results() -> None:
+  s = AdaptiveFrameSampler(OFFSETS, fps=50.0)
+  assert s.sample(0).shape == (0,) and s.sample(0, adaptive=False).shape == (0,)

@@ -34,12 +34,12 @@ class UpperReference:
     self.fps = torch.as_tensor(np.asarray(lib.fps, dtype=np.float32), device=self.device)
     self.num_frames = lib.num_frames
     self.data: dict[str, torch.Tensor] = {}
+    first = int(lib.manifest["split"][split]["frames"][0]) if split != "all" else 0
     for name in DEVICE_FEATURES:
-      source = lib.feature(name)
-      target = torch.empty(source.shape, dtype=torch.float16, device=self.device)
-      for start in range(0, len(source), CHUNK_FRAMES):
-        chunk = np.array(source[start : start + CHUNK_FRAMES])  # a writable copy of the memmap
-        target[start : start + len(chunk)] = torch.from_numpy(chunk).to(self.device)
+      shape = lib.feature(name).shape
+      target = torch.empty(shape, dtype=torch.float16, device=self.device)
+      for start, chunk in _read_rows(self.path / f"{name}.npy", first, first + shape[0]):
+        target[start - first : start - first + len(chunk)] = torch.from_numpy(chunk).to(self.device)
       self.data[name] = target
     offsets = np.asarray(lib.manifest["key_keypoint_offsets"], dtype=np.float32)
     links = self.data["body_pos"].shape[1]
@@ -69,6 +69,31 @@ class UpperReference:
     nxt = index + 1
     ended = nxt >= self.clip_end[index]
     return torch.where(ended, index, nxt), ended
+
+
+def _read_rows(path: Path, start: int, stop: int):
+  """Rows [start, stop) of an .npy file in chunks, read with plain file reads: a memory map would
+  leave the whole file resident in this process (it counts towards its memory) while it is read."""
+  with open(path, "rb") as f:
+    version = np.lib.format.read_magic(f)
+    read_header = {
+      (1, 0): np.lib.format.read_array_header_1_0,
+      (2, 0): np.lib.format.read_array_header_2_0,
+    }.get(version)
+    if read_header is None:
+      raise ValueError(f"{path}: .npy format version {version} is not supported")
+    shape, fortran, dtype = read_header(f)
+    if fortran:
+      raise ValueError(f"{path}: Fortran-ordered arrays are not supported")
+    row_bytes = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize
+    header = f.tell()
+    for first in range(start, stop, CHUNK_FRAMES):
+      rows = min(CHUNK_FRAMES, stop - first)
+      f.seek(header + first * row_bytes)
+      chunk = np.empty((rows, *shape[1:]), dtype=dtype)
+      if f.readinto(memoryview(chunk).cast("B")) != rows * row_bytes:
+        raise ValueError(f"{path}: truncated: fewer than {stop} rows")
+      yield first, chunk
 
 
 def rot6d_to_matrix_torch(six: torch.Tensor) -> torch.Tensor:

@@ -79,6 +79,8 @@ class AdaptiveFrameSampler:
     self, count: int, adaptive: bool = True, generator: torch.Generator | None = None
   ) -> torch.Tensor:
     """(count,) start frames: uniform over all frames, or by the adaptive bin probabilities."""
+    if count == 0:
+      return torch.zeros(0, dtype=torch.long, device=self.device)
     if not adaptive:
       return torch.randint(0, self.num_frames, (count,), device=self.device, generator=generator)
     bins = torch.multinomial(self.probabilities(), count, replacement=True, generator=generator)
