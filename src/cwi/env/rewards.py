@@ -48,7 +48,7 @@ def squared_error_kernel(error_sq: torch.Tensor, sigma: float = 1.0) -> torch.Te
 
 
 def lin_vel_xy_reward(lin_vel_xy: torch.Tensor, command_xy: torch.Tensor) -> torch.Tensor:
-  """exp(-|v_xy - v_xy^cmd|^2); (N, 2) base-frame planar velocities."""
+  """exp(-|v_xy - v_xy^cmd|^2); (N, 2) planar velocities in the heading frame (as g_l and M_l)."""
   return squared_error_kernel(torch.sum((lin_vel_xy - command_xy) ** 2, dim=-1))
 
 
