@@ -3,9 +3,9 @@
 Unknowns per frame: base position, base orientation (world-frame rotation increments) and the
 joint angles. Residuals per frame: key-point positions, hand orientations, sole-corner heights in
 stance (and below the ground at any time), the foot's heading, the base orientation (towards the
-human pelvis), a weak pull to q0. Residuals across
-frames: velocity and acceleration of every unknown (explicit temporal smoothness) and the sole's
-horizontal motion between two stance frames (skating). The Gauss-Newton matrix is block
+human pelvis), a weak pull to q0. Residuals across frames: velocity and acceleration of every
+unknown (explicit temporal smoothness) and the sole's horizontal motion between two stance frames
+(skating). The Gauss-Newton matrix is block
 pentadiagonal; it is solved exactly by a banded Cholesky factorisation (scipy/LAPACK), so one step
 costs O(T n^3) for T frames and n unknowns per frame (see `_BandedLayout`). Joint limits hold
 exactly: every step is projected onto the box. Levenberg-Marquardt damping rejects steps that
@@ -26,8 +26,11 @@ from cwi.retarget.robot_points import KEY_POINT_ROLES, RobotPoints
 from cwi.retarget.targets import Targets
 
 LIMIT_MARGIN_RAD = 1e-6
+"""Joint angles are kept this far inside the model's range (float round-off on save)."""
 LIFT_HALF_WIDTH_FRAMES = 5
+"""Half width of the smooth envelope that lifts the base out of any remaining penetration."""
 FINE_PENETRATION_GAIN = 10.0
+"""The ground penalty is this much stiffer at full rate than on the coarse level."""
 FINE_INITIAL_DAMPING = 0.1
 """The full-rate stage starts near its solution with a stiffer ground: short first steps."""
 FINE_MAX_REJECTED_STEPS = 2
@@ -35,7 +38,7 @@ FINE_MAX_REJECTED_STEPS = 2
 more damping only buys millimetres: two failed steps end the stage."""
 COARSE_STRIDES = (2,)
 COARSE_MIN_FRAMES = 20
-"""Joint angles are kept this far inside the model's range (float round-off on save)."""
+"""A coarse level is used only if it keeps at least this many frames."""
 
 
 @dataclass(frozen=True)
