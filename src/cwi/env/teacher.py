@@ -3,7 +3,8 @@ locomotion goal and an upper-body reference from M_u, the teacher / critic obser
 paper's task rewards and fall / time-out terminations.
 
 Not here yet: the reset writer (episodes start at q0, not from data), the head command, AMP
-observations, reward groups (`GroupedRewardManager`), randomisation, metrics and the registry.
+observations, randomisation, metrics and the registry. Per-group rewards: build the env as
+`cwi.env.grouped.CwiRlEnv`.
 """
 
 from __future__ import annotations

@@ -1,0 +1,128 @@
+"""Per-group rewards (docs/env.md, D5): each reward term belongs to one of `REWARD_GROUPS`, and the
+env reports, next to mjlab's scalar reward, its split over the groups (one critic per group).
+
+`GroupedRewardManager` only reads what mjlab's `RewardManager.compute` already computed, so the
+scalar reward and the training signal of plain mjlab are unchanged; `CwiRlEnv` swaps it in and
+exposes the split as `extras["reward_groups"]` (N, 3). The style column stays zero here: the
+algorithm writes the AMP reward into it (D7: as `weight x r_style x step_dt`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+import torch
+from mjlab.envs import ManagerBasedRlEnv, types
+from mjlab.envs.manager_based_rl_env import ManagerBasedRlEnvCfg
+from mjlab.managers.reward_manager import RewardManager, RewardTermCfg
+
+from cwi.env.rewards import PAPER_REWARD_TERMS, REWARD_GROUPS
+
+REGULARIZER_GROUPS: dict[str, str] = {
+  # The teacher's one whole-body action-rate term goes with loco: the lower-body actions carry
+  # the ground contacts, where action jitter matters most, and loco is the larger task group (sum
+  # of weights 8 vs 5), so the small penalty shifts its value scale least. D5 later splits the
+  # term into lower / upper slices, one per group.
+  "action_rate": "loco",
+}
+"""Groups of the regulariser terms (not in the paper's Tab. I) by reward-term name."""
+
+ENV_GROUPS = tuple(g for g in REWARD_GROUPS if g != "style")
+"""The groups the env fills; style is the algorithm's."""
+
+
+def term_groups(reward_term_names: Iterable[str]) -> dict[str, str]:
+  """The group of each reward term, from `PAPER_REWARD_TERMS` or `REGULARIZER_GROUPS`.
+
+  A term without a group raises a KeyError naming it: silently dropping it would make the group
+  columns no longer sum to the scalar reward."""
+  known = {t.name: t.group for t in PAPER_REWARD_TERMS} | REGULARIZER_GROUPS
+  groups: dict[str, str] = {}
+  for name in reward_term_names:
+    if name not in known:
+      raise KeyError(
+        f"reward term '{name}' has no group: add it to cwi.env.grouped.REGULARIZER_GROUPS "
+        f"or cwi.env.rewards.PAPER_REWARD_TERMS (known: {sorted(known)})"
+      )
+    groups[name] = known[name]
+  return groups
+
+
+class GroupedRewardManager(RewardManager):
+  """mjlab's reward manager plus `group_reward` (N, len(REWARD_GROUPS)): per group, the sum of its
+  terms' weighted (and, as configured, dt-scaled) step values, so `group_reward.sum(-1)` equals
+  the scalar reward up to float rounding."""
+
+  def __init__(
+    self,
+    cfg: dict[str, RewardTermCfg],
+    env: ManagerBasedRlEnv,
+    *,
+    scale_by_dt: bool = True,
+  ) -> None:
+    super().__init__(cfg, env, scale_by_dt=scale_by_dt)
+    # Kept here rather than read back from mjlab's private `_scale_by_dt`.
+    self.scale_by_dt = scale_by_dt
+    self.reward_group_names: tuple[str, ...] = REWARD_GROUPS
+    groups = term_groups(self.active_terms)
+    # (n_terms, n_groups) 0/1: term i sums into column group(i).
+    self.group_matrix = torch.zeros(
+      len(self.active_terms), len(REWARD_GROUPS), dtype=torch.float, device=self.device
+    )
+    for i, name in enumerate(self.active_terms):
+      self.group_matrix[i, REWARD_GROUPS.index(groups[name])] = 1.0
+    self.group_reward = torch.zeros(
+      self.num_envs, len(REWARD_GROUPS), dtype=torch.float, device=self.device
+    )
+    self._group_episode_sums = torch.zeros_like(self.group_reward)
+
+  def compute(self, dt: float) -> torch.Tensor:
+    reward = super().compute(dt)
+    # mjlab stores each term's step value (weight x value, NaN/Inf already zeroed; 0 for weight-0
+    # terms) unscaled in `_step_reward` and adds it x scale to the scalar reward; scaling it back
+    # gives the same contributions, so the columns sum to `reward` (to ~1 ulp per term).
+    scale = dt if self.scale_by_dt else 1.0
+    torch.matmul(self._step_reward, self.group_matrix, out=self.group_reward)
+    self.group_reward *= scale
+    self._group_episode_sums += self.group_reward
+    return reward
+
+  def reset(self, env_ids: torch.Tensor | slice | None = None) -> dict[str, torch.Tensor]:
+    extras = super().reset(env_ids)
+    if env_ids is None:
+      env_ids = slice(None)
+    # Same normalisation as mjlab's `Episode_Reward/*`: episode sum per second of max episode.
+    means = self._group_episode_sums[env_ids].mean(dim=0) / self._env.max_episode_length_s
+    for g in ENV_GROUPS:
+      extras[f"Episode_RewardGroup/{g}"] = means[REWARD_GROUPS.index(g)]
+    self._group_episode_sums[env_ids] = 0.0
+    return extras
+
+
+class CwiRlEnv(ManagerBasedRlEnv):
+  """`ManagerBasedRlEnv` with `GroupedRewardManager`; every `step` puts the group split of the
+  returned reward in `extras["reward_groups"]` (N, len(REWARD_GROUPS)). Like the returned reward,
+  it is the manager's buffer, overwritten by the next step: copy it to keep it."""
+
+  reward_manager: GroupedRewardManager
+
+  def __init__(self, cfg: ManagerBasedRlEnvCfg, device: str, **kwargs: Any) -> None:
+    super().__init__(cfg, device, **kwargs)
+    self.reward_group_names: tuple[str, ...] = REWARD_GROUPS
+    self.extras["reward_groups"] = self.reward_manager.group_reward
+
+  def load_managers(self) -> None:
+    super().load_managers()
+    # mjlab builds its RewardManager inline in `load_managers`, so it is replaced afterwards. Its
+    # construction only resolves the terms (no sim state), so building a second one is harmless
+    # (class-based terms would be instantiated twice; the teacher has none); the visualizers are
+    # set up after this returns and pick up ours.
+    self.reward_manager = GroupedRewardManager(
+      self.cfg.rewards, self, scale_by_dt=self.cfg.scale_rewards_by_dt
+    )
+
+  def step(self, action: torch.Tensor) -> types.VecEnvStepReturn:
+    out = super().step(action)
+    self.extras["reward_groups"] = self.reward_manager.group_reward
+    return out

@@ -1,0 +1,57 @@
+"""Per-group rewards (D5): every term has a group, and on the teacher env the group columns split
+the scalar reward exactly as mjlab's RewardManager weighted and dt-scaled the terms."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from cwi.env.data import ensure_synthetic_dataset
+from cwi.env.grouped import CwiRlEnv, GroupedRewardManager, term_groups
+from cwi.env.rewards import REWARD_GROUPS
+from cwi.env.teacher import make_teacher_env_cfg
+
+NUM_ENVS = 4
+STEPS = 20
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory: pytest.TempPathFactory):
+  dataset = ensure_synthetic_dataset("oli", tmp_path_factory.mktemp("synthetic") / "oli")
+  env = CwiRlEnv(make_teacher_env_cfg("oli", dataset, NUM_ENVS), device="cpu")
+  yield env
+  env.close()
+
+
+def test_term_groups_names_the_term_without_a_group() -> None:
+  assert term_groups(["lin_vel_xy", "tri_keypoint_pos", "action_rate"]) == {
+    "lin_vel_xy": "loco",
+    "tri_keypoint_pos": "upper",
+    "action_rate": "loco",
+  }
+  with pytest.raises(KeyError, match="'foot_slip'"):
+    term_groups(["lin_vel_xy", "foot_slip"])
+
+
+def test_group_columns_split_the_scalar_reward(env: CwiRlEnv) -> None:
+  manager = env.reward_manager
+  assert isinstance(manager, GroupedRewardManager)
+  upper, style = REWARD_GROUPS.index("upper"), REWARD_GROUPS.index("style")
+  env.reset()
+  torch.manual_seed(0)
+  upper_positive = False
+  for _ in range(STEPS):
+    action = torch.rand(NUM_ENVS, env.action_manager.total_action_dim) * 2.0 - 1.0
+    _, reward, _, _, extras = env.step(action)
+    groups = extras["reward_groups"]
+    assert groups.shape == (NUM_ENVS, len(REWARD_GROUPS)) == (4, 3)
+    assert torch.allclose(groups.sum(dim=-1), reward, atol=1e-6)
+    assert (groups[:, style] == 0.0).all()
+    upper_positive |= bool((groups[:, upper] > 0.0).any())
+    # The split relies on mjlab's private `_step_reward` holding every term's weight x value,
+    # unscaled by dt (read only in GroupedRewardManager).
+    assert torch.allclose(manager._step_reward.sum(dim=-1) * env.step_dt, reward, atol=1e-6)
+  assert upper_positive
+  _, extras = env.reset()
+  for group in ("loco", "upper"):
+    assert torch.isfinite(extras["log"][f"Episode_RewardGroup/{group}"])
