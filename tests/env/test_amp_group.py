@@ -1,0 +1,148 @@
+"""The `amp` observation group on the teacher env (synthetic Oli dataset, 4 envs, CPU): the window
+holds `lower_body_state` frames of the robot, shifts one frame per step, ignores the upper body,
+and matches the expert windows of M_l in size and scale."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from mjlab.envs import ManagerBasedRlEnv
+from mjlab.utils.lab_api.math import matrix_from_quat
+
+from cwi.datasets.lower import AMP_WINDOW, LowerLayout
+from cwi.env.amp import AMP_GROUP, AMP_TERM, AmpWindow, add_amp_group
+from cwi.env.data import ExpertWindows, ensure_synthetic_dataset
+from cwi.env.teacher import make_teacher_env_cfg
+from cwi.features import LOWER_STATE_FEATURES, lower_body_state, stack_features
+from cwi.robots import get_robot
+
+NUM_ENVS = 4
+STEPS = 10
+FEATURE_DIM = 82
+"""Oli: 2 + 1 + 1 + 12 + 12 joints + 6 links x (3 + 6)."""
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory):
+  return ensure_synthetic_dataset("oli", tmp_path_factory.mktemp("synthetic") / "oli")
+
+
+@pytest.fixture(scope="module")
+def env(dataset):
+  cfg = add_amp_group(make_teacher_env_cfg("oli", dataset, NUM_ENVS), "oli")
+  env = ManagerBasedRlEnv(cfg, device="cpu")
+  yield env
+  env.close()
+
+
+def _term(env: ManagerBasedRlEnv) -> AmpWindow:
+  return env.observation_manager.get_term_cfg(AMP_GROUP, AMP_TERM).func
+
+
+def _expected_frame(env: ManagerBasedRlEnv) -> torch.Tensor:
+  # Independent of the term: names resolved here, straight from the robot's data.
+  layout = LowerLayout.from_spec(get_robot("oli"))
+  robot = env.scene["robot"]
+  joints = [robot.joint_names.index(name) for name in layout.joints]
+  bodies = [robot.body_names.index(name) for name in layout.key_bodies]
+  data, origins = robot.data, env.scene.env_origins
+  state = lower_body_state(
+    data.root_link_pos_w - origins,
+    matrix_from_quat(data.root_link_quat_w),
+    data.root_link_lin_vel_w,
+    data.root_link_ang_vel_w,
+    data.joint_pos[:, joints],
+    data.joint_vel[:, joints],
+    data.body_link_pos_w[:, bodies] - origins[:, None],
+    matrix_from_quat(data.body_link_quat_w[:, bodies]),
+  )
+  return stack_features(state)
+
+
+def _base_height_index() -> int:
+  shapes = LowerLayout.from_spec(get_robot("oli")).feature_shapes()
+  offset = 0
+  for name in LOWER_STATE_FEATURES:
+    if name == "base_height":
+      return offset
+    offset += math.prod(shapes[name])
+  raise AssertionError("no base_height feature")
+
+
+def test_amp_window_rollout(env: ManagerBasedRlEnv) -> None:
+  torch.manual_seed(0)
+  n, d = NUM_ENVS, FEATURE_DIM
+  obs, _ = env.reset()
+  assert obs[AMP_GROUP].shape == (n, AMP_WINDOW * d)
+  # Right after a reset the window repeats the current frame.
+  window = obs[AMP_GROUP].reshape(n, AMP_WINDOW, d)
+  assert torch.allclose(window, _expected_frame(env)[:, None].expand(-1, AMP_WINDOW, -1))
+  previous = window.clone()
+  for _ in range(STEPS):
+    action = torch.rand(n, env.action_manager.total_action_dim) * 2.0 - 1.0
+    obs, _, terminated, time_out, _ = env.step(action)
+    amp = obs[AMP_GROUP]
+    assert amp.shape == (n, AMP_WINDOW * d) and torch.isfinite(amp).all()
+    window = amp.reshape(n, AMP_WINDOW, d)
+    current = _expected_frame(env)
+    assert torch.allclose(window[:, -1], current, atol=1e-6)
+    running = ~(terminated | time_out)
+    # Oldest first: frame k now is frame k + 1 one step ago.
+    assert torch.equal(window[running, :-1], previous[running, 1:])
+    # Envs reset in this step restart from a full window of their new frame.
+    reset = ~running
+    assert torch.equal(window[reset], current[reset, None].expand(-1, AMP_WINDOW, -1))
+    previous = window.clone()
+  # A second evaluation within the same step does not shift the window again.
+  again = _term(env)(env)
+  assert torch.equal(again.reshape(n, AMP_WINDOW, d), previous)
+
+
+def test_upper_body_does_not_enter_the_amp_frame(env: ManagerBasedRlEnv) -> None:
+  env.reset()
+  for _ in range(3):
+    env.step(torch.rand(NUM_ENVS, env.action_manager.total_action_dim) * 2.0 - 1.0)
+  term = _term(env)
+  before = term.current_frame().clone()
+  robot = env.scene["robot"]
+  upper = get_robot("oli").upper_joints
+  joint_ids = torch.tensor([robot.joint_names.index(name) for name in upper])
+  q = robot.data.joint_pos[:, joint_ids] + 0.3 * (torch.rand(NUM_ENVS, len(upper)) - 0.5)
+  qd = torch.randn(NUM_ENVS, len(upper))
+  robot.write_joint_state_to_sim(q, qd, joint_ids=joint_ids)
+  env.sim.forward()
+  # The write reached the sim (the test would pass vacuously otherwise).
+  assert torch.allclose(robot.data.joint_pos[:, joint_ids], q, atol=1e-6)
+  after = term.current_frame()
+  assert torch.allclose(after, before, atol=1e-6)
+  env.reset()
+
+
+def test_expert_windows_match_the_policy_side(env: ManagerBasedRlEnv, dataset) -> None:
+  expert = ExpertWindows(dataset / "lower" / "walk")
+  assert expert.feature_dim == FEATURE_DIM == _term(env).feature_dim
+  assert expert.window == AMP_WINDOW
+  batch = expert.sample(64, generator=torch.Generator().manual_seed(0))
+  assert batch.shape == (64, AMP_WINDOW, FEATURE_DIM)
+  # Same features in the same units: the base height lies in one plausible range on both sides.
+  h = _base_height_index()
+  obs, _ = env.reset()
+  policy = obs[AMP_GROUP].reshape(NUM_ENVS, AMP_WINDOW, FEATURE_DIM)
+  for side in (batch[..., h], policy[..., h]):
+    assert ((side > 0.2) & (side < 1.1)).all()
+
+
+def test_partial_reset_fills_only_the_reset_envs(env: ManagerBasedRlEnv) -> None:
+  # The reset path re-evaluates every env; the running ones must keep their window unshifted.
+  n, d = NUM_ENVS, FEATURE_DIM
+  env.reset()
+  for _ in range(3):
+    obs, _, _, _, _ = env.step(torch.rand(n, env.action_manager.total_action_dim) * 2.0 - 1.0)
+  before = obs[AMP_GROUP].reshape(n, AMP_WINDOW, d).clone()
+  obs, _ = env.reset(env_ids=torch.tensor([0]))
+  window = obs[AMP_GROUP].reshape(n, AMP_WINDOW, d)
+  assert torch.equal(window[1:], before[1:])
+  assert torch.equal(window[0], _expected_frame(env)[0, None].expand(AMP_WINDOW, -1))
+  env.reset()
