@@ -13,7 +13,7 @@ from mjlab.utils.lab_api.math import matrix_from_quat
 
 from cwi.datasets.lower import AMP_WINDOW, LowerLayout
 from cwi.env.amp import AMP_GROUP, AMP_TERM, AmpWindow, add_amp_group
-from cwi.env.data import ExpertWindows, ensure_synthetic_dataset
+from cwi.env.data import ExpertWindows
 from cwi.env.teacher import make_teacher_env_cfg
 from cwi.features import LOWER_STATE_FEATURES, lower_body_state, stack_features
 from cwi.robots import get_robot
@@ -25,8 +25,8 @@ FEATURE_DIM = 82
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory: pytest.TempPathFactory):
-  return ensure_synthetic_dataset("oli", tmp_path_factory.mktemp("synthetic") / "oli")
+def dataset(oli_dataset):
+  return oli_dataset
 
 
 @pytest.fixture(scope="module")

@@ -12,8 +12,8 @@ from cwi.env.data import ExpertWindows, ensure_synthetic_dataset, synthetic_data
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-  return ensure_synthetic_dataset("oli", tmp_path_factory.mktemp("synthetic") / "oli")
+def dataset(oli_dataset):
+  return oli_dataset
 
 
 def test_synthetic_dataset_has_every_library_and_is_labelled(dataset) -> None:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import pytest
 import torch
 
-from cwi.env.data import ensure_synthetic_dataset
 from cwi.env.grouped import CwiRlEnv, GroupedRewardManager, term_groups
 from cwi.env.rewards import REWARD_GROUPS
 from cwi.env.teacher import make_teacher_env_cfg
@@ -16,8 +15,8 @@ STEPS = 20
 
 
 @pytest.fixture(scope="module")
-def env(tmp_path_factory: pytest.TempPathFactory):
-  dataset = ensure_synthetic_dataset("oli", tmp_path_factory.mktemp("synthetic") / "oli")
+def env(oli_dataset):
+  dataset = oli_dataset
   env = CwiRlEnv(make_teacher_env_cfg("oli", dataset, NUM_ENVS), device="cpu")
   yield env
   env.close()

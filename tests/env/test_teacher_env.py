@@ -8,7 +8,6 @@ import torch
 from mjlab.envs import ManagerBasedRlEnv
 
 from cwi.env.commands import GOAL_FIELDS
-from cwi.env.data import ensure_synthetic_dataset
 from cwi.env.rewards import PAPER_REWARD_TERMS
 from cwi.env.teacher import (
   LOCO_COMMAND,
@@ -27,8 +26,8 @@ STEPS = 50
 
 
 @pytest.fixture(scope="module")
-def env(tmp_path_factory: pytest.TempPathFactory):
-  dataset = ensure_synthetic_dataset("oli", tmp_path_factory.mktemp("synthetic") / "oli")
+def env(oli_dataset):
+  dataset = oli_dataset
   env = ManagerBasedRlEnv(make_teacher_env_cfg("oli", dataset, NUM_ENVS), device="cpu")
   yield env
   env.close()
