@@ -9,6 +9,11 @@ Per frame, in the heading frame (the base's yaw only): base planar linear veloci
 (1), base height (1), lower joint angles and velocities (12 + 12 for Oli and G1), hip/knee/ankle
 link positions relative to the base (K x 3) and orientations as 6-D rotations (K x 6: the first two
 columns of R_heading^T R_link).
+
+`base_reset_state` adds what an episode reset from an M_l frame needs beyond that (RESET_FEATURES):
+the base orientation in the heading frame as a 6-D rotation, the base angular velocity in the
+heading frame and the world-vertical base velocity. They are stored in M_l but never enter the
+discriminator input (`stack_features` takes LOWER_STATE_FEATURES only).
 """
 
 from __future__ import annotations
@@ -24,6 +29,9 @@ LOWER_STATE_FEATURES = (
   "body_pos",
   "body_rot6d",
 )
+
+RESET_FEATURES = ("base_rot6d", "base_ang_vel", "base_lin_vel_z")
+"""Reset-only features: what setting the base from a frame needs, never an AMP input."""
 
 
 def heading_rotation(rot: torch.Tensor) -> torch.Tensor:
@@ -69,6 +77,24 @@ def lower_body_state(
     "joint_vel": joint_vel,
     "body_pos": (heading_t[:, None] @ rel[..., None])[..., 0],
     "body_rot6d": torch.cat([link_rot[..., :, 0], link_rot[..., :, 1]], dim=-1),
+  }
+
+
+def base_reset_state(
+  base_rot_w: torch.Tensor, base_ang_vel_w: torch.Tensor, base_lin_vel_w: torch.Tensor
+) -> dict[str, torch.Tensor]:
+  """The reset-only base state (RESET_FEATURES) of frames, batched over leading axes.
+
+  base_rot_w (..., 3, 3), base_ang_vel_w / base_lin_vel_w (..., 3) world frame. Returns
+  `base_rot6d` (..., 6), first then second column of Rz(yaw)^T R_base; `base_ang_vel` (..., 3),
+  Rz(yaw)^T w_world; `base_lin_vel_z` (..., 1), the world-vertical velocity.
+  """
+  heading_t = heading_rotation(base_rot_w).transpose(-1, -2)
+  rot = heading_t @ base_rot_w
+  return {
+    "base_rot6d": torch.cat([rot[..., :, 0], rot[..., :, 1]], dim=-1),
+    "base_ang_vel": (heading_t @ base_ang_vel_w[..., None])[..., 0],
+    "base_lin_vel_z": base_lin_vel_w[..., 2:3],
   }
 
 

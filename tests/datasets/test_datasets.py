@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import re
+import shutil
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -10,6 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 import yaml
+from scipy.spatial.transform import Rotation
 
 from cwi.cli import main
 from cwi.datasets import (
@@ -22,6 +26,7 @@ from cwi.datasets import (
   rot_z,
 )
 from cwi.datasets.lower import (
+  UPRIGHT_ROT6D,
   LowerBodyLibrary,
   LowerLayout,
   ManifestError,
@@ -39,6 +44,7 @@ from cwi.datasets.upper import (
   to_storage,
   upper_features,
 )
+from cwi.features import LOWER_STATE_FEATURES, RESET_FEATURES
 from cwi.motion import synthetic
 from cwi.motion.kinematics import wxyz_to_matrix
 from cwi.retarget.clip import load_clip_arrays
@@ -291,6 +297,154 @@ def test_lower_library_contents(built) -> None:
   squat = LowerBodyLibrary(out / "lower" / "squat")
   height = squat.feature("base_height")[:, 0]
   assert height.max() - height.min() > 0.2
+
+
+# ----------------------------------------------------------------------------------------------
+# M_l format version 2: reset-only base features
+
+
+def _tilted_base(clip: LoadedClip) -> tuple[LoadedClip, dict[str, np.ndarray]]:
+  """The clip with its base given a known motion (turning, rolling, pitching, bobbing), and the
+  reset features computed by hand for it."""
+  b = clip.body_index(SPEC.base_body)
+  t = np.arange(clip.num_frames) / clip.fps
+  yaw, pitch, roll = 1.0 + 0.8 * t, -0.3 + 0.1 * t, 0.2 * np.sin(t)
+  rot = Rotation.from_euler("ZYX", np.stack([yaw, pitch, roll], -1)).as_matrix()  # Rz Ry Rx
+  ang_vel = np.broadcast_to([0.4, 0.1, 0.7], (len(t), 3))
+  lin_vel_z = 0.25 * np.sin(3 * t)
+  body_rot, body_ang_vel, body_lin_vel = (
+    clip.body_rot.copy(),
+    clip.body_ang_vel.copy(),
+    clip.body_lin_vel.copy(),
+  )
+  body_rot[:, b], body_ang_vel[:, b], body_lin_vel[:, b, 2] = rot, ang_vel, lin_vel_z
+  tilted = replace(clip, body_rot=body_rot, body_ang_vel=body_ang_vel, body_lin_vel=body_lin_vel)
+  # Rz(yaw)^T Rz(yaw) Ry(pitch) Rx(roll) = Ry(pitch) Rx(roll): its first and second columns.
+  cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+  zero = np.zeros_like(t)
+  expected = {
+    "base_rot6d": np.stack([cp, zero, -sp, sp * sr, cr, cp * sr], -1),
+    "base_ang_vel": np.stack(
+      [
+        np.cos(yaw) * 0.4 + np.sin(yaw) * 0.1,
+        -np.sin(yaw) * 0.4 + np.cos(yaw) * 0.1,
+        np.full_like(t, 0.7),
+      ],
+      -1,
+    ),
+    "base_lin_vel_z": lin_vel_z[:, None],
+  }
+  return tilted, expected
+
+
+def test_reset_features_match_a_hand_computed_base_motion(corpus) -> None:
+  tilted, expected = _tilted_base(_clip(corpus, "walk_turn"))
+  features = lower_features(tilted, LowerLayout.from_spec(SPEC))
+  assert set(RESET_FEATURES) <= set(features)
+  for name in RESET_FEATURES:
+    np.testing.assert_allclose(features[name], expected[name], atol=1e-12, err_msg=name)
+
+
+def test_reset_features_ignore_where_the_clip_faces(corpus) -> None:
+  tilted, _ = _tilted_base(_clip(corpus, "walk_turn"))
+  turned = _rotate_about_z(tilted, -2.4, np.array([-1.0, 5.0, 0.0]))
+  layout = LowerLayout.from_spec(SPEC)
+  a, b = lower_features(tilted, layout), lower_features(turned, layout)
+  for name in RESET_FEATURES:
+    np.testing.assert_allclose(a[name], b[name], atol=1e-9, err_msg=name)
+  assert np.abs(a["base_rot6d"] - np.array(UPRIGHT_ROT6D)).max() > 0.1  # really tilted
+
+
+def test_stacked_holds_the_amp_features_only(built, corpus) -> None:
+  out, _ = built
+  walk = LowerBodyLibrary(out / "lower" / "walk")
+  assert walk.version == 2 and walk.manifest["version"] == 2 and walk.has_reset_features
+  assert set(RESET_FEATURES) <= set(walk.features)
+  assert tuple(walk.manifest["stacked_layout"]) == LOWER_STATE_FEATURES
+  assert walk.manifest["stacked_size"] == 82
+  stacked = walk.stacked()
+  expected = np.concatenate(
+    [walk.feature(f).reshape(walk.num_frames, -1) for f in LOWER_STATE_FEATURES], axis=1
+  )
+  assert stacked.shape == (51, 82) and stacked.dtype == np.float32
+  np.testing.assert_array_equal(stacked, expected)
+  # The stored reset features are those of the clip's frames 25..75 (the manifest's window).
+  clip = load_clip(
+    next(c for c in find_clips(corpus["clips"]) if c.name == "walk_straight"),
+    "oli",
+    SPEC.lower_joints,
+    LowerLayout.from_spec(SPEC).bodies,
+  )
+  features = lower_features(clip, LowerLayout.from_spec(SPEC))
+  for name in RESET_FEATURES:
+    np.testing.assert_allclose(walk.feature(name), features[name][25:76], atol=1e-6, err_msg=name)
+  index = np.array([0, 7, 50])
+  frames = walk.reset_frames(index)
+  assert {k: v.shape for k, v in frames.items()} == {
+    "base_height": (3,),
+    "base_rot6d": (3, 6),
+    "base_lin_vel": (3, 3),
+    "base_ang_vel": (3, 3),
+    "joint_pos": (3, 12),
+    "joint_vel": (3, 12),
+  }
+  assert all(v.dtype == np.float32 for v in frames.values())
+  np.testing.assert_array_equal(frames["base_height"], walk.feature("base_height")[index, 0])
+  np.testing.assert_array_equal(frames["base_lin_vel"][:, :2], walk.feature("base_lin_vel")[index])
+  np.testing.assert_array_equal(
+    frames["base_lin_vel"][:, 2], walk.feature("base_lin_vel_z")[index, 0]
+  )
+  np.testing.assert_array_equal(frames["base_rot6d"], walk.feature("base_rot6d")[index])
+  np.testing.assert_array_equal(frames["base_ang_vel"], walk.feature("base_ang_vel")[index])
+  np.testing.assert_array_equal(frames["joint_pos"], walk.feature("joint_pos")[index])
+  with pytest.raises(IndexError, match=r"outside 0\.\.50"):
+    walk.reset_frames(np.array([51]))
+
+
+def _as_version(src: Path, dst: Path, version: int, drop: tuple[str, ...] = ()) -> Path:
+  """A copy of library `src` at `dst` whose manifest says `version`, without the `drop` features."""
+  shutil.copytree(src, dst)
+  manifest = json.loads((dst / "manifest.json").read_text())
+  for name in drop:
+    (dst / f"{name}.npy").unlink()
+    del manifest["features"][name]
+  manifest["version"] = version
+  (dst / "manifest.json").write_text(json.dumps(manifest))
+  return dst
+
+
+def test_version_1_library_opens_stacks_the_same_and_resets_upright(built, tmp_path) -> None:
+  out, _ = built
+  v2 = LowerBodyLibrary(out / "lower" / "walk")
+  path = _as_version(out / "lower" / "walk", tmp_path / "walk_v1", 1, RESET_FEATURES)
+  v1 = LowerBodyLibrary(path)
+  assert v1.version == 1 and not v1.has_reset_features
+  assert not set(RESET_FEATURES) & set(v1.features)
+  np.testing.assert_array_equal(v1.stacked(), v2.stacked())
+  index = np.array([3, 4, 40])
+  with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    frames = v1.reset_frames(index)
+    v1.reset_frames(index[:1])
+  assert len(caught) == 1
+  message = str(caught[0].message)
+  assert str(path) in message and "version 1" in message and "rebuild" in message
+  np.testing.assert_array_equal(frames["base_rot6d"], np.tile(UPRIGHT_ROT6D, (3, 1)))
+  yaw_rate = v2.feature("yaw_rate")[index, 0]
+  np.testing.assert_array_equal(frames["base_ang_vel"][:, :2], np.zeros((3, 2)))
+  np.testing.assert_array_equal(frames["base_ang_vel"][:, 2], yaw_rate)
+  np.testing.assert_array_equal(frames["base_lin_vel"][:, 2], np.zeros(3))
+  exact = v2.reset_frames(index)
+  for name in ("base_height", "joint_pos", "joint_vel"):
+    np.testing.assert_array_equal(frames[name], exact[name], err_msg=name)
+  np.testing.assert_array_equal(frames["base_lin_vel"][:, :2], exact["base_lin_vel"][:, :2])
+
+
+def test_unknown_library_version_is_refused(built, tmp_path) -> None:
+  out, _ = built
+  path = _as_version(out / "lower" / "walk", tmp_path / "walk_v3", 3)
+  with pytest.raises(ValueError, match=re.escape(str(path / "manifest.json")) + ": version 3"):
+    LowerBodyLibrary(path)
 
 
 def test_manifest_errors(corpus, tmp_path) -> None:

@@ -12,9 +12,9 @@ from mjlab.envs import ManagerBasedRlEnv
 from mjlab.utils.lab_api.math import matrix_from_quat
 
 from cwi.datasets.lower import AMP_WINDOW, LowerLayout
-from cwi.env.amp import AMP_GROUP, AMP_TERM, AmpWindow, add_amp_group
+from cwi.env.amp import AMP_GROUP, AMP_TERM, AmpWindow
+from cwi.env.commands import UPPER_COMMAND
 from cwi.env.data import ExpertWindows
-from cwi.env.teacher import make_teacher_env_cfg
 from cwi.features import LOWER_STATE_FEATURES, lower_body_state, stack_features
 from cwi.robots import get_robot
 
@@ -30,15 +30,17 @@ def dataset(oli_dataset):
 
 
 @pytest.fixture(scope="module")
-def env(dataset):
-  cfg = add_amp_group(make_teacher_env_cfg("oli", dataset, NUM_ENVS), "oli")
-  env = ManagerBasedRlEnv(cfg, device="cpu")
-  yield env
-  env.close()
+def env(oli_teacher_env):
+  return oli_teacher_env
 
 
 def _term(env: ManagerBasedRlEnv) -> AmpWindow:
   return env.observation_manager.get_term_cfg(AMP_GROUP, AMP_TERM).func
+
+
+def _start_history(env: ManagerBasedRlEnv) -> torch.Tensor:
+  """(N, AMP_WINDOW - 1, D) the M_l frames before each env's start frame (the reset writer's)."""
+  return env.command_manager.get_term(UPPER_COMMAND).writer.amp_history
 
 
 def _expected_frame(env: ManagerBasedRlEnv) -> torch.Tensor:
@@ -76,9 +78,11 @@ def test_amp_window_rollout(env: ManagerBasedRlEnv) -> None:
   n, d = NUM_ENVS, FEATURE_DIM
   obs, _ = env.reset()
   assert obs[AMP_GROUP].shape == (n, AMP_WINDOW * d)
-  # Right after a reset the window repeats the current frame.
+  # Right after a reset the window is the expert frames that led to the start state, then the
+  # current frame.
   window = obs[AMP_GROUP].reshape(n, AMP_WINDOW, d)
-  assert torch.allclose(window, _expected_frame(env)[:, None].expand(-1, AMP_WINDOW, -1))
+  assert torch.allclose(window[:, -1], _expected_frame(env))
+  assert torch.equal(window[:, :-1], _start_history(env))
   previous = window.clone()
   for _ in range(STEPS):
     action = torch.rand(n, env.action_manager.total_action_dim) * 2.0 - 1.0
@@ -91,9 +95,9 @@ def test_amp_window_rollout(env: ManagerBasedRlEnv) -> None:
     running = ~(terminated | time_out)
     # Oldest first: frame k now is frame k + 1 one step ago.
     assert torch.equal(window[running, :-1], previous[running, 1:])
-    # Envs reset in this step restart from a full window of their new frame.
+    # Envs reset in this step restart from the expert frames before their start frame.
     reset = ~running
-    assert torch.equal(window[reset], current[reset, None].expand(-1, AMP_WINDOW, -1))
+    assert torch.equal(window[reset, :-1], _start_history(env)[reset])
     previous = window.clone()
   # A second evaluation within the same step does not shift the window again.
   again = _term(env)(env)
@@ -144,5 +148,6 @@ def test_partial_reset_fills_only_the_reset_envs(env: ManagerBasedRlEnv) -> None
   obs, _ = env.reset(env_ids=torch.tensor([0]))
   window = obs[AMP_GROUP].reshape(n, AMP_WINDOW, d)
   assert torch.equal(window[1:], before[1:])
-  assert torch.equal(window[0], _expected_frame(env)[0, None].expand(AMP_WINDOW, -1))
+  assert torch.equal(window[0, :-1], _start_history(env)[0])
+  assert torch.allclose(window[0, -1], _expected_frame(env)[0])
   env.reset()

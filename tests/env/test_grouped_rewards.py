@@ -8,25 +8,21 @@ import torch
 
 from cwi.env.grouped import CwiRlEnv, GroupedRewardManager, term_groups
 from cwi.env.rewards import REWARD_GROUPS
-from cwi.env.teacher import make_teacher_env_cfg
 
-NUM_ENVS = 4
+NUM_ENVS = 4  # the shared teacher env's
 STEPS = 20
 
 
 @pytest.fixture(scope="module")
-def env(oli_dataset):
-  dataset = oli_dataset
-  env = CwiRlEnv(make_teacher_env_cfg("oli", dataset, NUM_ENVS), device="cpu")
-  yield env
-  env.close()
+def env(oli_teacher_env):
+  return oli_teacher_env
 
 
 def test_term_groups_names_the_term_without_a_group() -> None:
-  assert term_groups(["lin_vel_xy", "tri_keypoint_pos", "action_rate"]) == {
+  assert term_groups(["lin_vel_xy", "tri_keypoint_pos", "action_rate_upper"]) == {
     "lin_vel_xy": "loco",
     "tri_keypoint_pos": "upper",
-    "action_rate": "loco",
+    "action_rate_upper": "upper",
   }
   with pytest.raises(KeyError, match="'foot_slip'"):
     term_groups(["lin_vel_xy", "foot_slip"])

@@ -27,10 +27,19 @@ origin), float32 (the libraries are small, ~10 clips):
   joint_vel      (12,)    their velocities (rad/s)
   body_pos       (6, 3)   K_l link origins (hip, knee, ankle; left then right) relative to the base
   body_rot6d     (6, 6)   K_l link orientations, first then second column of Rz(yaw)^T R_link
+  base_rot6d     (6,)     base orientation, first then second column of Rz(yaw)^T R_base
+  base_ang_vel   (3,)     base angular velocity in the heading frame (rad/s)
+  base_lin_vel_z (1,)     world-vertical base velocity (m/s)
 
-Every feature is unchanged by turning or moving a whole clip on the ground (tested). Stacked in
-this order a frame is an 82-vector (`LowerBodyLibrary.stacked`); the discriminator's input is
-AMP_WINDOW consecutive frames of one clip (`window_starts`).
+Every feature is unchanged by turning or moving a whole clip on the ground (tested). The first
+seven (LOWER_STATE_FEATURES, `cwi.features.lower_body_state`) stacked in this order make a frame an
+82-vector (`LowerBodyLibrary.stacked`); the discriminator's input is AMP_WINDOW consecutive frames
+of one clip (`window_starts`). The last three (RESET_FEATURES, `cwi.features.base_reset_state`)
+are reset-only: with the base height, planar velocity and joints they set the robot to a frame at
+an episode start (`LowerBodyLibrary.reset_frames`), and never enter the discriminator.
+
+Format version 2 added the reset features. Version-1 libraries still open; their `reset_frames`
+gives an upright base with a warning (rebuild for exact resets).
 
 `propose_candidates` ranks windows of the corpus by base-velocity and base-height statistics and
 writes a manifest proposal to edit by hand.
@@ -39,6 +48,7 @@ writes a manifest proposal to edit by hand.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +58,7 @@ import numpy as np
 import yaml
 
 from cwi.datasets import (
+  MANIFEST_FILE,
   ClipError,
   ClipFile,
   FeatureWriter,
@@ -59,14 +70,18 @@ from cwi.datasets import (
   find_clips,
   load_clip,
 )
-from cwi.features import LOWER_STATE_FEATURES
+from cwi.features import LOWER_STATE_FEATURES, RESET_FEATURES
 from cwi.files import write_file_atomic
 
 if TYPE_CHECKING:
   from cwi.robots.spec import RobotSpec
 
 LOWER_FORMAT = "cwi.lower_body_library"
+LOWER_VERSION = 2
+"""Format version written; 1 (no RESET_FEATURES) is still read."""
 LOWER_FEATURES = LOWER_STATE_FEATURES
+UPRIGHT_ROT6D = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+"""The identity rotation as a 6-D rotation: the base orientation a version-1 library resets to."""
 AMP_WINDOW = 4
 """Frames per discriminator input (tau_t = s_{t-3:t} in the paper)."""
 Kind = Literal["walk", "squat"]
@@ -238,15 +253,19 @@ class LowerLayout:
       "joint_vel": (len(self.joints),),
       "body_pos": (k, 3),
       "body_rot6d": (k, 6),
+      "base_rot6d": (6,),
+      "base_ang_vel": (3,),
+      "base_lin_vel_z": (1,),
     }
 
 
 def lower_features(clip: LoadedClip, layout: LowerLayout) -> dict[str, np.ndarray]:
   """m_l of every frame of a clip, float64, heading frame: `cwi.features.lower_body_state`, the
-  same function the environment applies to the policy's rollouts."""
+  same function the environment applies to the policy's rollouts, plus the reset-only
+  `cwi.features.base_reset_state`."""
   import torch
 
-  from cwi.features import lower_body_state
+  from cwi.features import base_reset_state, lower_body_state
 
   def t(array: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float64))
@@ -264,7 +283,10 @@ def lower_features(clip: LoadedClip, layout: LowerLayout) -> dict[str, np.ndarra
     t(clip.body_pos[:, keys]),
     t(clip.body_rot[:, keys]),
   )
-  return {name: value.numpy() for name, value in state.items()}
+  reset = base_reset_state(
+    t(clip.body_rot[:, b]), t(clip.body_ang_vel[:, b]), t(clip.body_lin_vel[:, b])
+  )
+  return {name: value.numpy() for name, value in {**state, **reset}.items()}
 
 
 @dataclass(frozen=True)
@@ -357,15 +379,16 @@ def build_lower_library(
     except BaseException:
       writer.close()
       raise
+    # The stacked layout is the discriminator input only: the reset features are not in it.
     offset, layout_slices = 0, {}
-    for name, shape in shapes.items():
-      size = int(np.prod(shape))
+    for name in LOWER_STATE_FEATURES:
+      size = int(np.prod(shapes[name]))
       layout_slices[name] = [offset, offset + size]
       offset += size
     manifest = writer.finish(
       {
         "format": LOWER_FORMAT,
-        "version": 1,
+        "version": LOWER_VERSION,
         "kind": plan.kind,
         "robot": spec.name,
         "source_manifest": str(plan.manifest.path.resolve()),
@@ -373,7 +396,7 @@ def build_lower_library(
         "joint_names": list(layout.joints),
         "key_bodies": dict(zip(layout.key_roles, layout.key_bodies, strict=True)),
         "frame": "heading: yaw-only frame at the base origin",
-        "rotation": "6d: first then second column of Rz(yaw)^T R_link",
+        "rotation": "6d: first then second column of Rz(yaw)^T R (link or base)",
         "stacked_layout": layout_slices,
         "stacked_size": offset,
         "amp_window": AMP_WINDOW,
@@ -388,17 +411,32 @@ def build_lower_library(
 
 
 class LowerBodyLibrary(StackedClipsView):
-  """One M_l library (walk or squat), loaded into memory (it is small) or memory-mapped."""
+  """One M_l library (walk or squat), loaded into memory (it is small) or memory-mapped.
+
+  Reads format versions 1 and 2; `has_reset_features` tells whether RESET_FEATURES are stored."""
 
   def __init__(self, path: str | Path, mmap: bool = False) -> None:
     lib = Library.open(path, LOWER_FORMAT)
     self.path = Path(path)
     self.manifest = lib.manifest
+    self.version = int(lib.manifest.get("version", 1))
+    if self.version not in (1, LOWER_VERSION):
+      raise ValueError(
+        f"{self.path / MANIFEST_FILE}: version {self.version}, expected 1 or {LOWER_VERSION} "
+        "(a newer version needs a newer cwi)"
+      )
+    missing = [f for f in RESET_FEATURES if f not in lib.manifest["features"]]
+    if self.version == LOWER_VERSION and missing:
+      raise ValueError(
+        f"{self.path / MANIFEST_FILE}: version {self.version} but features lack {missing}"
+      )
+    self.has_reset_features = self.version >= 2
     self.kind: Kind = lib.manifest["kind"]
     self.clip_names = lib.clip_names
     self.clip_offsets = lib.clip_offsets
     self.fps = lib.fps
     self._data = {f: lib.load_feature(f, mmap) for f in lib.manifest["features"]}
+    self._warned_v1 = False
 
   def clip(self, c: int) -> dict[str, np.ndarray]:
     window = slice(int(self.clip_offsets[c]), int(self.clip_offsets[c + 1]))
@@ -410,9 +448,51 @@ class LowerBodyLibrary(StackedClipsView):
     return {n: slice(a, b) for n, (a, b) in self.manifest["stacked_layout"].items()}
 
   def stacked(self) -> np.ndarray:
-    """(N, D) float32: every frame's features flattened and concatenated in LOWER_FEATURES order."""
+    """(N, D) float32: every frame's AMP features (LOWER_STATE_FEATURES, in that order)
+    flattened and concatenated; the reset-only features are left out."""
     n = self.num_frames
-    return np.concatenate([np.asarray(self._data[f]).reshape(n, -1) for f in self.features], axis=1)
+    return np.concatenate(
+      [np.asarray(self._data[f]).reshape(n, -1) for f in LOWER_STATE_FEATURES], axis=1
+    )
+
+  def reset_frames(self, index: np.ndarray) -> dict[str, np.ndarray]:
+    """What setting a robot to the frames `index` (n,) (global frame indices) needs, float32:
+    `base_height` (n,), `base_rot6d` (n, 6) and `base_ang_vel` (n, 3) in the heading frame,
+    `base_lin_vel` (n, 3) (heading-frame v_x, v_y, then world v_z), `joint_pos` / `joint_vel`
+    (n, J). A version-1 library has no base orientation: it gives an upright base with only the
+    yaw rate as angular velocity and no vertical velocity, and warns once."""
+    index = np.asarray(index, dtype=np.int64).reshape(-1)
+    if index.size and (index.min() < 0 or index.max() >= self.num_frames):
+      raise IndexError(
+        f"{self.path}: frame indices {index.min()}..{index.max()} outside 0..{self.num_frames - 1}"
+      )
+
+    def get(name: str) -> np.ndarray:
+      return np.asarray(self._data[name][index], dtype=np.float32)
+
+    n = len(index)
+    if self.has_reset_features:
+      rot6d, ang_vel, vel_z = get("base_rot6d"), get("base_ang_vel"), get("base_lin_vel_z")
+    else:
+      if not self._warned_v1:
+        warnings.warn(
+          f"{self.path}: M_l library format version 1 has no base orientation or angular "
+          "velocity; resetting to an upright base (rebuild the dataset for exact resets)",
+          stacklevel=2,
+        )
+        self._warned_v1 = True
+      rot6d = np.tile(np.asarray(UPRIGHT_ROT6D, dtype=np.float32), (n, 1))
+      ang_vel = np.zeros((n, 3), dtype=np.float32)
+      ang_vel[:, 2] = get("yaw_rate")[:, 0]
+      vel_z = np.zeros((n, 1), dtype=np.float32)
+    return {
+      "base_height": get("base_height")[:, 0],
+      "base_rot6d": rot6d,
+      "base_lin_vel": np.concatenate([get("base_lin_vel"), vel_z], axis=1),
+      "base_ang_vel": ang_vel,
+      "joint_pos": get("joint_pos"),
+      "joint_vel": get("joint_vel"),
+    }
 
   def window_starts(self, length: int = AMP_WINDOW) -> np.ndarray:
     """Global start frames s such that frames s .. s + length - 1 all belong to one clip."""

@@ -1,6 +1,9 @@
-"""The CWI environment on mjlab (issue 4; design in docs/env.md). Landed so far: the paper's reward
-kernels and their grouping (`rewards`), the locomotion-goal sampler (`commands`), adaptive
-start-frame sampling over M_u (`sampling`), the synthetic default dataset and expert AMP windows
-(`data`), M_u on the device (`reference`) and a first teacher env cfg (`teacher`: commands,
-teacher/critic observations, task rewards, terminations); the AMP lower-body state both the env and
-M_l use is `cwi.features.lower_body_state`."""
+"""The CWI environment on mjlab (design in docs/env.md).
+
+`cfg.make_env_cfg(robot, variant, dataset)` builds a task (teacher, student, student_joint);
+`tasks` registers them with mjlab as `Cwi-{Teacher,Student,Student-Joint}-{Oli,G1}`; `grouped.CwiRlEnv`
+is the env class that also reports the per-group rewards. The pieces: `commands` (locomotion goal,
+head command, upper-body reference), `resets` (episode starts from M_l / M_u), `mdp` (observation,
+reward, termination and metric terms), `amp` (the discriminators' lower-body window),
+`randomization`, `rewards` (the paper's kernels and groups), `sampling`, `reference`, `data`.
+"""

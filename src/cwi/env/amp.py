@@ -15,12 +15,15 @@ from mjlab.managers.observation_manager import ObservationGroupCfg, ObservationT
 from mjlab.utils.lab_api.math import matrix_from_quat
 
 from cwi.datasets.lower import AMP_WINDOW, LowerLayout
+from cwi.env.commands import UPPER_COMMAND
 from cwi.features import lower_body_state, stack_features
 from cwi.robots import get_robot
 
 if TYPE_CHECKING:
   from mjlab.entity import Entity
-  from mjlab.envs import ManagerBasedRlEnv, ManagerBasedRlEnvCfg
+  from mjlab.envs import ManagerBasedRlEnv
+
+  from cwi.env.resets import DataResetWriter
 
 AMP_GROUP = "amp"
 AMP_TERM = "window"
@@ -56,11 +59,10 @@ class AmpWindow:
   The window advances once per env step (`common_step_counter`), however often the manager
   evaluates the term within a step: the reset path re-evaluates every env after a partial reset,
   and those envs must not shift twice. Envs reset since the last call get their whole window
-  filled with their current (post-reset) frame, so the discriminator never sees a jump from
-  zeros or from the previous episode.
-
-  TODO(D7): when resets start from M_l frames (the reset writer), fill a reset env's window with
-  the expert frames that precede its start frame instead of repeating the current one.
+  filled, so the discriminator never sees a jump from zeros or from the previous episode: with
+  the expert frames that led to the start state when the episode started from M_l
+  (`cwi.env.resets.DataResetWriter.amp_history`, found through the command named
+  `params["reset_command"]`), and with the current (post-reset) frame repeated otherwise.
   """
 
   def __init__(self, cfg: ObservationTermCfg, env: ManagerBasedRlEnv) -> None:
@@ -72,6 +74,9 @@ class AmpWindow:
     self.joint_ids = torch.tensor(joint_ids, device=env.device)
     self.body_ids = torch.tensor(body_ids, device=env.device)
     self.window = int(cfg.params.get("window", AMP_WINDOW))
+    if self.window > AMP_WINDOW:
+      raise ValueError(f"AMP window {self.window} is longer than M_l's start history allows")
+    self._reset_command: str | None = cfg.params.get("reset_command")
     dim = self.current_frame().shape[1]
     self.buffer = torch.zeros(env.num_envs, self.window, dim, device=env.device)
     # Every env starts "just reset": the first evaluation fills whole windows.
@@ -85,6 +90,12 @@ class AmpWindow:
   def current_frame(self) -> torch.Tensor:
     """(N, D) the frame the robot is in now; does not touch the window."""
     return robot_lower_body_frame(self._env, self.robot, self.joint_ids, self.body_ids)
+
+  def _reset_writer(self) -> DataResetWriter | None:
+    name = self._reset_command
+    if name is None or name not in self._env.command_manager.active_terms:
+      return None
+    return getattr(self._env.command_manager.get_term(name), "writer", None)
 
   def reset(self, env_ids: torch.Tensor | slice | None = None) -> None:
     # The reset state is not written to the sim yet (the manager resets before the env writes and
@@ -106,7 +117,11 @@ class AmpWindow:
     if self._pending.any():
       ids = self._pending.nonzero().flatten()
       self.buffer[ids] = frame[ids, None].expand(-1, self.window, -1)
-      self._pending[ids] = False
+      writer = self._reset_writer()
+      if writer is not None:
+        ids = ids[writer.has_history[ids]]
+        self.buffer[ids, :-1] = writer.amp_history[ids, -(self.window - 1) :]
+      self._pending[:] = False
     return self.buffer.reshape(env.num_envs, -1)
 
 
@@ -114,12 +129,12 @@ def amp_group_cfg(robot: str, entity_name: str = "robot") -> ObservationGroupCfg
   """The `amp` group: one `AmpWindow` term, no noise and no mjlab history (the term keeps its
   own window)."""
   term = ObservationTermCfg(
-    func=AmpWindow, params={"robot": robot, "entity_name": entity_name, "window": AMP_WINDOW}
+    func=AmpWindow,
+    params={
+      "robot": robot,
+      "entity_name": entity_name,
+      "window": AMP_WINDOW,
+      "reset_command": UPPER_COMMAND,
+    },
   )
   return ObservationGroupCfg({AMP_TERM: term}, enable_corruption=False, history_length=None)
-
-
-def add_amp_group(cfg: ManagerBasedRlEnvCfg, robot: str) -> ManagerBasedRlEnvCfg:
-  """`cfg` (a teacher cfg) with the `amp` group added; modified in place and returned."""
-  cfg.observations[AMP_GROUP] = amp_group_cfg(robot)
-  return cfg

@@ -8,6 +8,7 @@ Without a dataset path every task uses a synthetic dataset, built once per robot
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
@@ -19,7 +20,7 @@ import torch
 from cwi.datasets import DATASET_FILE
 from cwi.datasets.lower import AMP_WINDOW, LowerBodyLibrary
 
-SYNTHETIC_DATASET_VERSION = 1
+SYNTHETIC_DATASET_VERSION = 2
 """Bump when the synthetic corpus or the retargeter changes what a cached dataset holds."""
 
 
@@ -54,6 +55,36 @@ def ensure_synthetic_dataset(robot: str, out: str | Path | None = None, seed: in
   finally:
     shutil.rmtree(work, ignore_errors=True)
   return out
+
+
+def resolve_dataset(dataset: str | Path, robot: str) -> Path:
+  """The dataset folder a task reads: `dataset`, or the robot's synthetic one when it is "".
+
+  A given folder must be a CWI dataset of this robot (`cwi dataset build`); anything else is
+  refused here, naming the folder, before the env has built anything."""
+  if str(dataset) == "":
+    return ensure_synthetic_dataset(robot)
+  path = Path(dataset)
+  meta = path / DATASET_FILE
+  if not meta.is_file():
+    raise FileNotFoundError(
+      f"{path}: not a CWI dataset (no {DATASET_FILE}); build one with `cwi dataset build`, "
+      "or pass no dataset to use the synthetic one"
+    )
+  built_for = json.loads(meta.read_text()).get("robot")
+  if built_for != robot:
+    raise ValueError(f"{meta}: robot '{built_for}', but the task is for '{robot}'")
+  return path
+
+
+def library_paths(dataset: str | Path) -> dict[str, Path]:
+  """The libraries of a dataset by name (`upper`, `walk`, `squat`), from its dataset.json."""
+  meta = Path(dataset) / DATASET_FILE
+  libraries = json.loads(meta.read_text()).get("libraries")
+  missing = [k for k in ("upper", "walk", "squat") if not libraries or k not in libraries]
+  if missing:
+    raise ValueError(f"{meta}: field 'libraries' lacks {missing}; rebuild the dataset")
+  return {name: Path(dataset) / rel for name, rel in libraries.items()}
 
 
 class ExpertWindows:

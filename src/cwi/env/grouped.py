@@ -20,13 +20,20 @@ from mjlab.managers.reward_manager import RewardManager, RewardTermCfg
 from cwi.env.rewards import PAPER_REWARD_TERMS, REWARD_GROUPS
 
 REGULARIZER_GROUPS: dict[str, str] = {
-  # The teacher's one whole-body action-rate term goes with loco: the lower-body actions carry
-  # the ground contacts, where action jitter matters most, and loco is the larger task group (sum
-  # of weights 8 vs 5), so the small penalty shifts its value scale least. D5 later splits the
-  # term into lower / upper slices, one per group.
-  "action_rate": "loco",
+  # Each regulariser goes with the group whose behaviour it mainly shapes: the base's tilt and
+  # the legs' jitter, torques and limits with locomotion; the arms', waist's and neck's with
+  # upper-body tracking (so one critic is not charged for the other body part's noise).
+  "flat_orientation": "loco",
+  "action_rate_lower": "loco",
+  "joint_torques_lower": "loco",
+  "joint_limits_lower": "loco",
+  "action_rate_upper": "upper",
+  "joint_torques_upper": "upper",
+  "joint_limits_upper": "upper",
+  # Not in Tab. I but a task term: the neck command (the issue puts it with upper tracking).
+  "head_tracking": "upper",
 }
-"""Groups of the regulariser terms (not in the paper's Tab. I) by reward-term name."""
+"""Groups of the reward terms not in the paper's Tab. I, by reward-term name."""
 
 ENV_GROUPS = tuple(g for g in REWARD_GROUPS if g != "style")
 """The groups the env fills; style is the algorithm's."""

@@ -46,6 +46,12 @@ class UpperReference:
     offsets = np.broadcast_to(offsets, (links, 3, 3)) if offsets.ndim == 2 else offsets
     self.key_keypoint_offsets = torch.as_tensor(np.ascontiguousarray(offsets), device=self.device)
     """(K, 3, 3) the three points of each K_u link in the link frame."""
+    hands = lib.manifest["hand_frames"]
+    self.hand_sites: tuple[str, ...] = tuple(h["site"] for h in hands)
+    self.hand_keypoint_offsets = torch.as_tensor(
+      np.asarray([h["keypoint_offsets"] for h in hands], dtype=np.float32), device=self.device
+    )
+    """(2, 3, 3) the three points of each hand keypoint triple in its site's frame."""
     # Clip end (exclusive) of every frame, for advancing references without crossing clips.
     lengths = self.clip_offsets[1:] - self.clip_offsets[:-1]
     self.clip_end = torch.repeat_interleave(self.clip_offsets[1:], lengths)

@@ -1,0 +1,233 @@
+"""The CWI env's terms as mjlab functions: robot-side quantities (in the frames the datasets use),
+observations, rewards, terminations and metrics. Reward kernels and weights live in
+`cwi.env.rewards`; the cfg that wires these up is `cwi.env.cfg`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+from mjlab.envs import mdp as envs_mdp
+from mjlab.managers.scene_entity_config import SceneEntityCfg
+from mjlab.utils.lab_api.math import matrix_from_quat
+
+from cwi.env import rewards as cwi_rewards
+from cwi.env.commands import (
+  HEAD_COMMAND,
+  LOCO_COMMAND,
+  UPPER_COMMAND,
+  HeadCommand,
+  LocomotionCommand,
+  UpperReferenceCommand,
+)
+
+if TYPE_CHECKING:
+  from mjlab.entity import Entity
+  from mjlab.envs import ManagerBasedRlEnv
+
+
+# Robot-side quantities.
+
+
+def _robot(env: ManagerBasedRlEnv) -> Entity:
+  return env.scene["robot"]
+
+
+def _upper(env: ManagerBasedRlEnv) -> UpperReferenceCommand:
+  return env.command_manager.get_term(UPPER_COMMAND)
+
+
+def heading_frame_lin_vel_xy(robot: Entity) -> torch.Tensor:
+  """(N, 2) planar base velocity in the heading frame (as M_l and the goal are expressed)."""
+  heading = robot.data.heading_w
+  c, s = torch.cos(heading), torch.sin(heading)
+  v = robot.data.root_link_lin_vel_w
+  return torch.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], dim=-1)
+
+
+def base_height(env: ManagerBasedRlEnv, robot: Entity) -> torch.Tensor:
+  """(N,) base origin above the env origin (flat ground: above the ground)."""
+  return robot.data.root_link_pos_w[:, 2] - env.scene.env_origins[:, 2]
+
+
+def links_b(robot: Entity, body_ids: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
+  """(N, K, 3) positions and (N, K, 3, 3) orientations of bodies in the base frame (as M_u)."""
+  base_rot_t = matrix_from_quat(robot.data.root_link_quat_w).transpose(-1, -2)
+  rel = robot.data.body_link_pos_w[:, body_ids] - robot.data.root_link_pos_w[:, None]
+  pos = torch.einsum("nij,nkj->nki", base_rot_t, rel)
+  rot = base_rot_t[:, None] @ matrix_from_quat(robot.data.body_link_quat_w[:, body_ids])
+  return pos, rot
+
+
+def upper_keypoints_b(robot: Entity, body_ids: list[int], offsets: torch.Tensor) -> torch.Tensor:
+  """(N, K, 3, 3) the three keypoints of each K_u link in the base frame, as M_u stores them."""
+  pos, rot = links_b(robot, body_ids)
+  return pos[:, :, None] + torch.einsum("nkij,kpj->nkpi", rot, offsets)
+
+
+def hand_keypoints_b(robot: Entity, site_ids: list[int], offsets: torch.Tensor) -> torch.Tensor:
+  """(N, 2, 3, 3) the keypoint triples of the two hand sites in the base frame, as M_u stores
+  them; `offsets` (2, 3, 3) are the points in each site's frame."""
+  base_rot_t = matrix_from_quat(robot.data.root_link_quat_w).transpose(-1, -2)
+  site_rot = matrix_from_quat(robot.data.site_quat_w[:, site_ids])
+  points_w = robot.data.site_pos_w[:, site_ids, None] + torch.einsum(
+    "nhij,hpj->nhpi", site_rot, offsets
+  )
+  rel = points_w - robot.data.root_link_pos_w[:, None, None]
+  return torch.einsum("nij,nhpj->nhpi", base_rot_t, rel)
+
+
+def rotation_angle(rot: torch.Tensor) -> torch.Tensor:
+  """(...,) the angle (rad) of rotations (..., 3, 3)."""
+  trace = rot.diagonal(dim1=-2, dim2=-1).sum(-1)
+  return torch.acos(torch.clamp((trace - 1.0) / 2.0, -1.0, 1.0))
+
+
+def kabsch_rotation(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+  """(..., 3, 3) the rotation R minimising sum |R (a_i - mean a) - (b_i - mean b)|^2 for point
+  sets a, b (..., P, 3): the orientation change between two poses of one rigid keypoint set."""
+  a0 = a - a.mean(dim=-2, keepdim=True)
+  b0 = b - b.mean(dim=-2, keepdim=True)
+  u, _, vh = torch.linalg.svd(a0.transpose(-1, -2) @ b0)
+  d = torch.sign(torch.linalg.det(vh.transpose(-1, -2) @ u.transpose(-1, -2)))
+  fix = torch.ones_like(u[..., 0])
+  fix[..., -1] = d
+  return vh.transpose(-1, -2) @ torch.diag_embed(fix) @ u.transpose(-1, -2)
+
+
+# Observations (beyond mjlab's library terms).
+
+
+def base_height_obs(env: ManagerBasedRlEnv) -> torch.Tensor:
+  return base_height(env, _robot(env))[:, None]
+
+
+def upper_reference_hands(env: ManagerBasedRlEnv) -> torch.Tensor:
+  """(N, 18) the student's reference: the hand keypoint triples of the current M_u frame."""
+  return _upper(env).hand_keypoints
+
+
+def upper_reference_joints(env: ManagerBasedRlEnv) -> torch.Tensor:
+  """(N, 17) the upper joint targets of the current M_u frame (student_joint only)."""
+  return _upper(env).joint_pos
+
+
+def amp_condition(env: ManagerBasedRlEnv) -> torch.Tensor:
+  """(N, 1) 1 where the goal in force has zero velocity (the squat discriminator scores it)."""
+  loco: LocomotionCommand = env.command_manager.get_term(LOCO_COMMAND)
+  return loco.zero_velocity.float()[:, None]
+
+
+# Rewards (raw values; weights and groups in the cfg).
+
+
+def lin_vel_xy_term(env: ManagerBasedRlEnv) -> torch.Tensor:
+  goal = env.command_manager.get_command(LOCO_COMMAND)
+  return cwi_rewards.lin_vel_xy_reward(heading_frame_lin_vel_xy(_robot(env)), goal[:, :2])
+
+
+def ang_vel_z_term(env: ManagerBasedRlEnv) -> torch.Tensor:
+  goal = env.command_manager.get_command(LOCO_COMMAND)
+  return cwi_rewards.ang_vel_z_reward(_robot(env).data.root_link_ang_vel_w[:, 2], goal[:, 2])
+
+
+def base_height_term(env: ManagerBasedRlEnv) -> torch.Tensor:
+  goal = env.command_manager.get_command(LOCO_COMMAND)
+  return cwi_rewards.base_height_reward(base_height(env, _robot(env)), goal[:, 3])
+
+
+def upper_dof_pos_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
+  q = _robot(env).data.joint_pos[:, asset_cfg.joint_ids]
+  return cwi_rewards.upper_dof_pos_reward(q, _upper(env).ref["joint_pos"])
+
+
+def tri_keypoint_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
+  term = _upper(env)
+  points = upper_keypoints_b(
+    _robot(env), list(asset_cfg.body_ids), term.reference.key_keypoint_offsets
+  )
+  return cwi_rewards.tri_keypoint_reward(points, term.ref["body_keypoints"])
+
+
+def head_error_sq(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
+  """|q_head - q_head^cmd|^2 (the head tracking term is this with a negative weight)."""
+  head: HeadCommand = env.command_manager.get_term(HEAD_COMMAND)
+  q = _robot(env).data.joint_pos[:, asset_cfg.joint_ids]
+  return torch.sum((q - head.command) ** 2, dim=-1)
+
+
+def action_rate_l2_slice(env: ManagerBasedRlEnv, start: int, stop: int) -> torch.Tensor:
+  """mjlab's `action_rate_l2` on action entries [start, stop) (one body part's joints), so each
+  reward group is charged only for its own joints' jitter."""
+  am = env.action_manager
+  return torch.sum((am.action[:, start:stop] - am.prev_action[:, start:stop]) ** 2, dim=1)
+
+
+# Terminations.
+
+
+def fall(env: ManagerBasedRlEnv, minimum_height: float, limit_angle: float) -> torch.Tensor:
+  """Base below `minimum_height` above the ground, or tilted more than `limit_angle`."""
+  low = base_height(env, _robot(env)) < minimum_height
+  return low | envs_mdp.bad_orientation(env, limit_angle)
+
+
+def upper_position_error(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
+  """(N,) mean distance (m) of the K_u links to the reference, in the base frame."""
+  pos, _ = links_b(_robot(env), list(asset_cfg.body_ids))
+  return (pos - _upper(env).ref["body_pos"]).norm(dim=-1).mean(dim=-1)
+
+
+def upper_far(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg, threshold: float) -> torch.Tensor:
+  """The paper's failure criterion: the mean K_u distance to the reference exceeds `threshold`."""
+  return upper_position_error(env, asset_cfg) > threshold
+
+
+# Metrics (per step; mjlab averages them over the episode as Episode_Metrics/<name>).
+
+
+def upper_rotation_error(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
+  """(N,) mean angle (rad) between the K_u link orientations and the reference's (base frame)."""
+  _, rot = links_b(_robot(env), list(asset_cfg.body_ids))
+  ref = _upper(env).ref["body_rot"]
+  return rotation_angle(ref.transpose(-1, -2) @ rot).mean(dim=-1)
+
+
+def _hand_points(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
+  offsets = _upper(env).reference.hand_keypoint_offsets
+  return hand_keypoints_b(_robot(env), list(asset_cfg.site_ids), offsets)
+
+
+def hand_position_error(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
+  """(N,) mean distance (m) of the two hands' keypoints to the reference's."""
+  ref = _upper(env).ref["hand_keypoints"]
+  return (_hand_points(env, asset_cfg) - ref).norm(dim=-1).mean(dim=(-1, -2))
+
+
+def hand_rotation_error(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
+  """(N,) mean angle (rad) between each hand's orientation and the reference's, from their
+  keypoint triples (the reference stores keypoints, not frames)."""
+  ref = _upper(env).ref["hand_keypoints"]
+  return rotation_angle(kabsch_rotation(_hand_points(env, asset_cfg), ref)).mean(dim=-1)
+
+
+def lin_vel_error(env: ManagerBasedRlEnv) -> torch.Tensor:
+  goal = env.command_manager.get_command(LOCO_COMMAND)
+  return (heading_frame_lin_vel_xy(_robot(env)) - goal[:, :2]).norm(dim=-1)
+
+
+def yaw_rate_error(env: ManagerBasedRlEnv) -> torch.Tensor:
+  goal = env.command_manager.get_command(LOCO_COMMAND)
+  return (_robot(env).data.root_link_ang_vel_w[:, 2] - goal[:, 2]).abs()
+
+
+def height_error(env: ManagerBasedRlEnv) -> torch.Tensor:
+  goal = env.command_manager.get_command(LOCO_COMMAND)
+  return (base_height(env, _robot(env)) - goal[:, 3]).abs()
+
+
+def head_error(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
+  """(N,) RMS neck joint error (rad)."""
+  n = len(asset_cfg.joint_ids)
+  return torch.sqrt(head_error_sq(env, asset_cfg) / n)
