@@ -17,6 +17,12 @@ def oli_dataset(tmp_path_factory: pytest.TempPathFactory):
   return ensure_synthetic_dataset("oli", tmp_path_factory.mktemp("synthetic") / "oli")
 
 
+@pytest.fixture(scope="session")
+def g1_dataset(tmp_path_factory: pytest.TempPathFactory):
+  """The synthetic G1 dataset (about 30 s to build)."""
+  return ensure_synthetic_dataset("g1", tmp_path_factory.mktemp("synthetic") / "g1")
+
+
 def exact_env_cfg(robot: str, variant: str, dataset, num_envs: int) -> ManagerBasedRlEnvCfg:
   """A task cfg whose states are exactly what the data says: no domain randomisation and no
   perturbation of the start state (only the start yaw stays random)."""
