@@ -151,3 +151,31 @@ def test_partial_reset_fills_only_the_reset_envs(env: ManagerBasedRlEnv) -> None
   assert torch.equal(window[0, :-1], _start_history(env)[0])
   assert torch.allclose(window[0, -1], _expected_frame(env)[0])
   env.reset()
+
+
+def test_terminal_windows_survive_the_auto_reset(env: ManagerBasedRlEnv) -> None:
+  # Every env "falls" on the next step; the post-reset observation starts new windows, and the
+  # windows the episodes ended with come in extras.
+  from cwi.env.grouped import AMP_TERMINAL, AMP_TERMINAL_IDS
+
+  n, d = NUM_ENVS, FEATURE_DIM
+  fall = env.termination_manager.get_term_cfg("fall")
+  height = fall.params["minimum_height"]
+  obs, _ = env.reset()
+  obs, *_ = env.step(torch.zeros(n, env.action_manager.total_action_dim))
+  before = obs[AMP_GROUP].reshape(n, AMP_WINDOW, d).clone()
+  fall.params["minimum_height"] = 10.0
+  try:
+    obs, _, terminated, _, extras = env.step(torch.zeros(n, env.action_manager.total_action_dim))
+  finally:
+    fall.params["minimum_height"] = height
+  assert terminated.all()
+  assert torch.equal(extras[AMP_TERMINAL_IDS], torch.arange(n))
+  terminal = extras[AMP_TERMINAL].reshape(n, AMP_WINDOW, d)
+  assert torch.equal(terminal[:, :-1], before[:, 1:])
+  # The new episodes' windows are not the terminal ones.
+  assert not torch.allclose(obs[AMP_GROUP].reshape(n, AMP_WINDOW, d), terminal)
+  # A step without resets carries none.
+  _, _, terminated, _, extras = env.step(torch.zeros(n, env.action_manager.total_action_dim))
+  assert (AMP_TERMINAL in extras) == bool(terminated.any())
+  env.reset()

@@ -91,6 +91,14 @@ class AmpWindow:
     """(N, D) the frame the robot is in now; does not touch the window."""
     return robot_lower_body_frame(self._env, self.robot, self.joint_ids, self.body_ids)
 
+  def terminal_window(self, env_ids: torch.Tensor) -> torch.Tensor:
+    """(n, window * D) the windows envs `env_ids` ended their episode with: the stored frames
+    shifted by one and the current (terminal) frame. Called before their reset replaces the
+    state; like rewards, it sees kinematics one physics substep stale."""
+    frame = self.current_frame()[env_ids]
+    window = torch.cat([self.buffer[env_ids, 1:], frame[:, None]], dim=1)
+    return window.reshape(len(env_ids), -1)
+
   def _reset_writer(self) -> DataResetWriter | None:
     name = self._reset_command
     if name is None or name not in self._env.command_manager.active_terms:

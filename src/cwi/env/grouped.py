@@ -17,7 +17,13 @@ from mjlab.envs import ManagerBasedRlEnv, types
 from mjlab.envs.manager_based_rl_env import ManagerBasedRlEnvCfg
 from mjlab.managers.reward_manager import RewardManager, RewardTermCfg
 
+from cwi.env.amp import AMP_GROUP, AMP_TERM, AmpWindow
 from cwi.env.rewards import PAPER_REWARD_TERMS, REWARD_GROUPS
+
+AMP_TERMINAL = "amp_terminal"
+"""extras key: (n_done, window * D) the AMP windows of the envs reset in this step, as ended."""
+AMP_TERMINAL_IDS = "amp_terminal_ids"
+"""extras key: (n_done,) the env ids of those rows."""
 
 REGULARIZER_GROUPS: dict[str, str] = {
   # Each regulariser goes with the group whose behaviour it mainly shapes: the base's tilt and
@@ -109,8 +115,10 @@ class GroupedRewardManager(RewardManager):
 
 class CwiRlEnv(ManagerBasedRlEnv):
   """`ManagerBasedRlEnv` with `GroupedRewardManager`; every `step` puts the group split of the
-  returned reward in `extras["reward_groups"]` (N, len(REWARD_GROUPS)). Like the returned reward,
-  it is the manager's buffer, overwritten by the next step: copy it to keep it."""
+  returned reward in `extras["reward_groups"]` (N, len(REWARD_GROUPS)), and, when envs were
+  reset, their terminal AMP windows in `extras[AMP_TERMINAL]` / `extras[AMP_TERMINAL_IDS]`. Like
+  the returned reward, the group split is the manager's buffer, overwritten by the next step:
+  copy it to keep it."""
 
   reward_manager: GroupedRewardManager
 
@@ -130,6 +138,17 @@ class CwiRlEnv(ManagerBasedRlEnv):
     )
 
   def step(self, action: torch.Tensor) -> types.VecEnvStepReturn:
+    self.extras.pop(AMP_TERMINAL, None)
+    self.extras.pop(AMP_TERMINAL_IDS, None)
     out = super().step(action)
     self.extras["reward_groups"] = self.reward_manager.group_reward
     return out
+
+  def _reset_idx(self, env_ids: torch.Tensor | None = None) -> None:
+    # The observation after an auto-reset holds the new episode's AMP window; the discriminator
+    # and the style reward of the last transition need the window the episode ended with.
+    if env_ids is not None and AMP_GROUP in self.observation_manager.active_terms:
+      term: AmpWindow = self.observation_manager.get_term_cfg(AMP_GROUP, AMP_TERM).func
+      self.extras[AMP_TERMINAL] = term.terminal_window(env_ids)
+      self.extras[AMP_TERMINAL_IDS] = env_ids.clone()
+    super()._reset_idx(env_ids)
