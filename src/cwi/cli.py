@@ -15,6 +15,7 @@ import tyro
 # torch warns about torch.jit.script when mjlab is imported; it says nothing about the user's run.
 warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=FutureWarning)
 
+from cwi.env.play import PlayOptions  # noqa: E402
 from cwi.robots import get_robot, robot_names  # noqa: E402
 from cwi.robots.spec import RobotSpec  # noqa: E402
 
@@ -345,12 +346,30 @@ class Motion:
     return self.command.run()
 
 
+@dataclass
+class Play:
+  """Run a CWI task (Cwi-Teacher-Oli, Cwi-Student-Oli, ...) under a zero, random or checkpoint
+  policy in mjlab's viewer (viser in the browser, or native; command sliders, clip picker and
+  reference markers), or headless with `--viewer none --steps K`: one summary line per second of
+  sim time (mean reward, failures, K_u and hand errors).
+  """
+
+  task: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="TASK")]
+  options: Annotated[PlayOptions, tyro.conf.OmitArgPrefixes]
+
+  def run(self) -> int:
+    from cwi.env.play import run_play
+
+    return run_play(self.task, self.options)
+
+
 # Top-level subcommands; later stages (train, eval, export, teleop) add theirs.
 COMMANDS: dict[str, type] = {
   "robots": Robots,
   "motion": Motion,
   "retarget": Retarget,
   "dataset": Dataset,
+  "play": Play,
 }
 
 

@@ -7,11 +7,13 @@ reads the other two (which lower-body library to start from, where the neck star
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import torch
 from mjlab.managers.command_manager import CommandTerm, CommandTermCfg
+from mjlab.utils.lab_api.math import matrix_from_quat
 
 from cwi.datasets.upper import Split
 from cwi.env.reference import UpperReference
@@ -21,8 +23,10 @@ from cwi.robots import get_robot
 from cwi.robots.spec import CommandRanges
 
 if TYPE_CHECKING:
+  import viser
   from mjlab.entity import Entity
   from mjlab.envs import ManagerBasedRlEnv
+  from mjlab.viewer.debug_visualizer import DebugVisualizer
 
 LOCO_COMMAND = "loco"
 HEAD_COMMAND = "head"
@@ -30,6 +34,22 @@ UPPER_COMMAND = "upper"
 GOAL_FIELDS = ("lin_vel_x", "lin_vel_y", "ang_vel_z", "base_height")
 ZERO_VELOCITY_SHARE = 0.25
 """Ours (the paper does not give the share of standing / squatting goals)."""
+
+# Viewer-only (GUI controls and debug drawing); none of this runs in training.
+RANDOM_CLIP = "(random)"
+"""The clip dropdown's entry for the normal sampling of start frames."""
+ZERO_VELOCITY_TOL = 1e-3
+"""Slider velocities this close to 0 count as 0 (a float slider rarely lands exactly on it)."""
+REFERENCE_COLOR = (1.0, 0.45, 0.1, 0.9)
+"""The reference (commanded) in the debug drawing; the robot's actual state is `ROBOT_COLOR`."""
+ROBOT_COLOR = (0.1, 0.55, 1.0, 0.9)
+HAND_SPHERE_RADIUS = 0.02
+LINK_SPHERE_RADIUS = 0.012
+HEIGHT_SPHERE_RADIUS = 0.03
+ARROW_Z_OFFSET = 0.2
+"""Velocity arrows start this far above the base (m) so they are not hidden inside the robot."""
+ARROW_SCALE = 0.5
+"""Arrow length (m) per m/s."""
 
 
 def sample_locomotion_goals(
@@ -52,6 +72,58 @@ def sample_locomotion_goals(
   standing = torch.rand(num, generator=generator) < zero_velocity_share
   goals[standing, :3] = 0.0
   return goals, standing
+
+
+@dataclass
+class ManualControls:
+  """A command's viewer controls: an Enable checkbox and one slider per command component, and the
+  viewer's selected env. Read by the term's `compute` on the sim thread."""
+
+  enabled: Any
+  """viser.GuiCheckboxHandle (or anything with a bool `value`)."""
+  sliders: list[Any]
+  """viser.GuiSliderHandle each (anything with a float `value`)."""
+  get_env_idx: Callable[[], int]
+
+  def values(self) -> list[float] | None:
+    """The slider values when enabled, else None (the sampled command stays)."""
+    return [float(s.value) for s in self.sliders] if self.enabled.value else None
+
+
+SliderSpec = tuple[str, float, float, float, float]
+"""(label, min, max, initial value, step) of one viewer slider."""
+
+
+def add_manual_controls(
+  server: viser.ViserServer,
+  title: str,
+  sliders: Sequence[SliderSpec],
+  get_env_idx: Callable[[], int],
+) -> ManualControls:
+  with server.gui.add_folder(title.capitalize()):
+    enabled = server.gui.add_checkbox("Enable", initial_value=False)
+    handles = [
+      server.gui.add_slider(
+        label, min=lo, max=hi, step=step, initial_value=min(max(initial, lo), hi)
+      )
+      for label, lo, hi, initial, step in sliders
+    ]
+  return ManualControls(enabled, handles, get_env_idx)
+
+
+def _env_ids(visualizer: DebugVisualizer, num_envs: int, device: torch.device) -> torch.Tensor:
+  return torch.tensor(list(visualizer.get_env_indices(num_envs)), dtype=torch.long, device=device)
+
+
+def base_to_world(
+  pos_w: torch.Tensor, quat_w: torch.Tensor, points_b: torch.Tensor
+) -> torch.Tensor:
+  """(n, ..., 3) base-frame points in the world: p_w = base_pos + R_base p_b, for (n, 3) base
+  positions and (n, 4) base quaternions (w, x, y, z)."""
+  rot = matrix_from_quat(quat_w)
+  flat = points_b.reshape(len(points_b), -1, 3)
+  world = pos_w[:, None] + torch.einsum("nij,nkj->nki", rot, flat)
+  return world.reshape(points_b.shape)
 
 
 class LocomotionCommand(CommandTerm):
@@ -82,6 +154,75 @@ class LocomotionCommand(CommandTerm):
 
   def _update_command(self, env_ids: torch.Tensor | None) -> None:
     del env_ids  # The goal is constant between resamples.
+
+  # Viewer controls.
+
+  manual: ManualControls | None = None
+  """Set by `create_gui` (the viser viewer only); None in training."""
+
+  def create_gui(
+    self,
+    name: str,
+    server: viser.ViserServer,
+    get_env_idx: Callable[[], int],
+    on_change: Callable[[], None] | None = None,
+    request_action: Callable[[str, Any], None] | None = None,
+  ) -> None:
+    """Enable checkbox and sliders v_x, v_y, yaw rate, base height over the command box."""
+    del on_change, request_action
+    r = self.spec.command_ranges
+    sliders: list[SliderSpec] = [
+      ("v_x", *r.lin_vel_x, 0.0, 0.05),
+      ("v_y", *r.lin_vel_y, 0.0, 0.05),
+      ("yaw rate", *r.ang_vel_z, 0.0, 0.05),
+      ("base height", *r.base_height, self.spec.standing_base_height, 0.01),
+    ]
+    self.manual = add_manual_controls(server, name, sliders, get_env_idx)
+
+  def compute(self, dt: float | torch.Tensor, env_ids: torch.Tensor | None = None) -> None:
+    super().compute(dt, env_ids)
+    if self.manual is not None and (values := self.manual.values()) is not None:
+      self.set_manual_goal(self.manual.get_env_idx(), values)
+
+  def set_manual_goal(self, env_idx: int, values: Sequence[float]) -> None:
+    """Env `env_idx`'s goal := [v_x, v_y, yaw rate, base height], clamped to the command box;
+    zero velocities (within `ZERO_VELOCITY_TOL`) make it a stand / squat goal, as sampled ones."""
+    box = torch.tensor(
+      [getattr(self.spec.command_ranges, f) for f in GOAL_FIELDS], device=self.device
+    )
+    goal = torch.as_tensor(values, dtype=torch.float32, device=self.device)
+    goal = torch.minimum(torch.maximum(goal, box[:, 0]), box[:, 1])
+    standing = bool((goal[:3].abs() < ZERO_VELOCITY_TOL).all())
+    if standing:
+      goal[:3] = 0.0
+    self.goal[env_idx] = goal
+    self.zero_velocity[env_idx] = standing
+
+  def _debug_vis_impl(self, visualizer: DebugVisualizer) -> None:
+    """Commanded (heading frame) and actual planar velocity arrows above the base, and a marker
+    at the commanded base height above the base's xy."""
+    ids = _env_ids(visualizer, self.num_envs, self.device)
+    if len(ids) == 0:
+      return
+    robot: Entity = self._env.scene["robot"]
+    base = robot.data.root_link_pos_w[ids]
+    heading = robot.data.heading_w[ids]
+    c, s = torch.cos(heading), torch.sin(heading)
+    vx, vy, height = self.goal[ids, 0], self.goal[ids, 1], self.goal[ids, 3]
+    zeros = torch.zeros_like(vx)
+    cmd_w = torch.stack([c * vx - s * vy, s * vx + c * vy, zeros], dim=-1)
+    act_w = torch.cat([robot.data.root_link_lin_vel_w[ids, :2], zeros[:, None]], dim=-1)
+    start = base + torch.tensor([0.0, 0.0, ARROW_Z_OFFSET], device=self.device)
+    marker = torch.stack(
+      [base[:, 0], base[:, 1], self._env.scene.env_origins[ids, 2] + height], dim=-1
+    )
+    start_np, marker_np = start.cpu().numpy(), marker.cpu().numpy()
+    cmd_end = (start + ARROW_SCALE * cmd_w).cpu().numpy()
+    act_end = (start + ARROW_SCALE * act_w).cpu().numpy()
+    for i in range(len(ids)):
+      visualizer.add_arrow(start_np[i], cmd_end[i], color=REFERENCE_COLOR, width=0.015)
+      visualizer.add_arrow(start_np[i], act_end[i], color=ROBOT_COLOR, width=0.015)
+      visualizer.add_sphere(marker_np[i], radius=HEIGHT_SPHERE_RADIUS, color=REFERENCE_COLOR)
 
 
 @dataclass(kw_only=True)
@@ -125,6 +266,38 @@ class HeadCommand(CommandTerm):
 
   def _update_command(self, env_ids: torch.Tensor | None) -> None:
     del env_ids
+
+  # Viewer controls.
+
+  manual: ManualControls | None = None
+  """Set by `create_gui` (the viser viewer only); None in training."""
+
+  def create_gui(
+    self,
+    name: str,
+    server: viser.ViserServer,
+    get_env_idx: Callable[[], int],
+    on_change: Callable[[], None] | None = None,
+    request_action: Callable[[str, Any], None] | None = None,
+  ) -> None:
+    """Enable checkbox and one slider per neck joint over its soft range [low, high]."""
+    del on_change, request_action
+    names = get_robot(self.cfg.robot).head_joints
+    sliders: list[SliderSpec] = [
+      (joint, lo, hi, 0.0, 0.01)
+      for joint, lo, hi in zip(names, self.low.tolist(), self.high.tolist(), strict=True)
+    ]
+    self.manual = add_manual_controls(server, name, sliders, get_env_idx)
+
+  def compute(self, dt: float | torch.Tensor, env_ids: torch.Tensor | None = None) -> None:
+    super().compute(dt, env_ids)
+    if self.manual is not None and (values := self.manual.values()) is not None:
+      self.set_manual_target(self.manual.get_env_idx(), values)
+
+  def set_manual_target(self, env_idx: int, values: Sequence[float]) -> None:
+    """Env `env_idx`'s neck targets := `values`, clamped to [low, high]."""
+    target = torch.as_tensor(values, dtype=torch.float32, device=self.device)
+    self.target[env_idx] = torch.minimum(torch.maximum(target, self.low), self.high)
 
 
 @dataclass(kw_only=True)
@@ -243,6 +416,120 @@ class UpperReferenceCommand(CommandTerm):
       if self.cfg.adaptive:
         self.sampler.step()
     self.ref = self.reference.frames(self.frame)
+
+  # Viewer controls.
+
+  clip_controls: ClipControls | None = None
+  """Set by `create_gui` (the viser viewer only); None in training."""
+  _hand_site_ids: list[int] | None = None
+  """Resolved on the first debug drawing (not in __init__: training never needs them)."""
+
+  def create_gui(
+    self,
+    name: str,
+    server: viser.ViserServer,
+    get_env_idx: Callable[[], int],
+    on_change: Callable[[], None] | None = None,
+    request_action: Callable[[str, Any], None] | None = None,
+  ) -> None:
+    """A clip dropdown (the selected env plays that clip, restarting it at its end), a hold
+    checkbox (freezes the frame) and a restart button."""
+    del on_change, request_action
+    controls = ClipControls(get_env_idx)
+    options = (RANDOM_CLIP, *self.reference.clip_names)
+    with server.gui.add_folder(name.capitalize()):
+      clip = server.gui.add_dropdown("Clip", options=options, initial_value=RANDOM_CLIP)
+      hold = server.gui.add_checkbox("Hold frame", initial_value=False)
+      restart = server.gui.add_button("Restart clip")
+
+    # The callbacks run on viser's thread: they only record the request, `compute` applies it.
+    @clip.on_update
+    def _(_event: object) -> None:
+      controls.select(None if clip.value == RANDOM_CLIP else options.index(clip.value) - 1)
+
+    @hold.on_update
+    def _(_event: object) -> None:
+      controls.hold = bool(hold.value)
+
+    @restart.on_click
+    def _(_event: object) -> None:
+      controls.restart = True
+
+    self.clip_controls = controls
+
+  def compute(self, dt: float | torch.Tensor, env_ids: torch.Tensor | None = None) -> None:
+    if self.clip_controls is None:
+      super().compute(dt, env_ids)
+      return
+    env_idx = self.clip_controls.get_env_idx()
+    previous = int(self.frame[env_idx])
+    super().compute(dt, env_ids)
+    self.apply_clip_controls(env_idx, previous)
+
+  def clip_of(self, frame: int) -> int:
+    """The clip (index into `reference.clip_names`) that global frame `frame` belongs to."""
+    return int(torch.searchsorted(self.reference.clip_offsets, frame, right=True)) - 1
+
+  def apply_clip_controls(self, env_idx: int, previous: int) -> None:
+    """Apply the viewer's clip controls to env `env_idx`, whose frame was `previous` before this
+    update: hold keeps `previous`; a requested jump or restart goes to the first frame of the
+    chosen clip (or of the current one); outside the chosen clip (it ended, or the env reset)
+    the frame goes back to the chosen clip's start."""
+    c = self.clip_controls
+    assert c is not None
+    frame = previous if c.hold else int(self.frame[env_idx])
+    if c.restart:
+      c.restart = False
+      clip = c.clip if c.clip is not None else self.clip_of(frame)
+      frame = int(self.reference.clip_offsets[clip])
+    elif c.clip is not None and self.clip_of(frame) != c.clip:
+      frame = int(self.reference.clip_offsets[c.clip])
+    if frame != int(self.frame[env_idx]):
+      self.frame[env_idx] = frame
+      self.ref = self.reference.frames(self.frame)
+
+  def _debug_vis_impl(self, visualizer: DebugVisualizer) -> None:
+    """Spheres at the reference hand keypoints and (smaller) K_u link positions, placed with the
+    robot's current base pose, and at the robot's actual hand keypoints in `ROBOT_COLOR`."""
+    ids = _env_ids(visualizer, self.num_envs, self.device)
+    if len(ids) == 0:
+      return
+    robot: Entity = self._env.scene["robot"]
+    if self._hand_site_ids is None:
+      self._hand_site_ids = robot.find_sites(self.reference.hand_sites, preserve_order=True)[0]
+    pos, quat = robot.data.root_link_pos_w[ids], robot.data.root_link_quat_w[ids]
+    ref_hands = base_to_world(pos, quat, self.ref["hand_keypoints"][ids]).reshape(len(ids), -1, 3)
+    ref_links = base_to_world(pos, quat, self.ref["body_pos"][ids])
+    sites = self._hand_site_ids
+    site_rot = matrix_from_quat(robot.data.site_quat_w[ids][:, sites])
+    hands = robot.data.site_pos_w[ids][:, sites, None] + torch.einsum(
+      "nhij,hpj->nhpi", site_rot, self.reference.hand_keypoint_offsets
+    )
+    groups = (
+      (ref_hands, HAND_SPHERE_RADIUS, REFERENCE_COLOR),
+      (ref_links, LINK_SPHERE_RADIUS, REFERENCE_COLOR),
+      (hands.reshape(len(ids), -1, 3), HAND_SPHERE_RADIUS, ROBOT_COLOR),
+    )
+    for points, radius, color in groups:
+      for center in points.reshape(-1, 3).cpu().numpy():
+        visualizer.add_sphere(center, radius=radius, color=color)
+
+
+@dataclass
+class ClipControls:
+  """The upper reference's viewer controls for the selected env (see `apply_clip_controls`)."""
+
+  get_env_idx: Callable[[], int]
+  clip: int | None = None
+  """The chosen clip; None samples start frames as in training."""
+  hold: bool = False
+  restart: bool = False
+  """A jump to the chosen (or current) clip's first frame is pending."""
+
+  def select(self, clip: int | None) -> None:
+    """Choose `clip` (None: back to sampling); choosing one jumps to its first frame."""
+    self.clip = clip
+    self.restart = clip is not None
 
 
 @dataclass(kw_only=True)
