@@ -1,0 +1,77 @@
+"""Configuration of CWI's learner, as dataclasses mjlab's runner turns into rsl_rl's dict cfg
+(`asdict`): `CwiPpoAlgorithmCfg` extends mjlab's PPO cfg with the multi-critic, AMP and BC fields
+and names `MultiCriticPPO` as the algorithm class."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from mjlab.rl import RslRlModelCfg, RslRlOnPolicyRunnerCfg, RslRlPpoAlgorithmCfg
+
+from cwi.env.rewards import REWARD_GROUPS
+from cwi.learning.bc import BcSchedule
+
+AmpMode = Literal["dual", "single", "none"]
+
+
+@dataclass
+class AmpCfg:
+  """The discriminators (ours where the paper is silent: sizes, rates, buffer)."""
+
+  mode: AmpMode = "dual"
+  """dual: D_walk and D_squat (the paper); single: one over pooled clips; none: no style reward."""
+  grad_penalty_weight: float = 10.0
+  """w_gp of Eq. 4 (the penalty is w_gp / 2 x E||grad D||^2 on expert windows)."""
+  learning_rate: float = 1.0e-4
+  hidden_dims: tuple[int, ...] = (1024, 512)
+  replay_capacity: int = 200_000
+  """Policy windows kept per discriminator."""
+  update_steps: int = 2
+  """Discriminator steps per PPO update."""
+  batch_size: int = 4096
+  """Expert and policy windows per discriminator step."""
+
+
+@dataclass
+class CwiPpoAlgorithmCfg(RslRlPpoAlgorithmCfg):
+  class_name: str = "cwi.learning.mc_ppo:MultiCriticPPO"
+  reward_groups: tuple[str, ...] = REWARD_GROUPS
+  advantage_weights: tuple[float, ...] | None = None
+  """w_i of A = sum_i w_i A_i; None: all 1 (the paper gives no weights)."""
+  single_critic: bool = False
+  """Sum the groups before GAE, one value head (the "w/o MC" ablation)."""
+  style_weight: float = 2.0
+  """Tab. I's AMP weight."""
+  amp: AmpCfg = field(default_factory=AmpCfg)
+  teacher_checkpoint: str | None = None
+  """A teacher run's checkpoint: turns on distillation (the student tasks)."""
+  bc: BcSchedule | None = None
+  """lambda(it) of the BC term; set together with teacher_checkpoint."""
+  rl_coef: float = 1.0
+  """Weight of L_RL; 0 with a BC schedule is pure BC."""
+
+
+def cwi_runner_cfg(actor_group: str, experiment_name: str) -> RslRlOnPolicyRunnerCfg:
+  """mjlab's runner cfg with the CWI learner, `actor_group` as the policy's input and the
+  privileged `critic` group for the critic heads; network sizes and PPO constants as mjlab's G1
+  velocity task (the paper gives none)."""
+  return RslRlOnPolicyRunnerCfg(
+    obs_groups={"actor": (actor_group,), "critic": ("critic",), "teacher": ("teacher",)},
+    actor=RslRlModelCfg(
+      hidden_dims=(512, 256, 128),
+      obs_normalization=True,
+      distribution_cfg={
+        "class_name": "GaussianDistribution",
+        "init_std": 1.0,
+        "std_type": "scalar",
+      },
+    ),
+    critic=RslRlModelCfg(hidden_dims=(512, 256, 128), obs_normalization=True),
+    algorithm=CwiPpoAlgorithmCfg(entropy_coef=0.01),
+    experiment_name=experiment_name,
+    logger="tensorboard",
+    save_interval=50,
+    num_steps_per_env=24,
+    max_iterations=30_000,
+  )

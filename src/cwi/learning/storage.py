@@ -1,0 +1,85 @@
+"""rsl_rl's rollout storage with one reward / value / return / advantage column per reward group,
+and, for distillation, the teacher's action means recorded at the same states."""
+
+from __future__ import annotations
+
+import torch
+from rsl_rl.storage import RolloutStorage
+from tensordict import TensorDict
+
+
+class GroupedRolloutStorage(RolloutStorage):
+  """`RolloutStorage("rl", ...)` whose rewards, values, returns and advantages are (T, N, G).
+
+  rsl_rl's mini-batch generator flattens (T, N) and indexes rows, so it yields (B, G) columns
+  unchanged. `teacher_actions` (T, N, A) is filled when `with_teacher_actions` is set and handed
+  out per mini-batch as `batch.privileged_actions` (the field rsl_rl's distillation uses)."""
+
+  def __init__(
+    self,
+    num_envs: int,
+    num_transitions_per_env: int,
+    obs: TensorDict,
+    actions_shape: tuple[int, ...] | list[int],
+    num_groups: int,
+    with_teacher_actions: bool = False,
+    device: str = "cpu",
+  ) -> None:
+    super().__init__("rl", num_envs, num_transitions_per_env, obs, actions_shape, device)
+    self.num_groups = num_groups
+    shape = (num_transitions_per_env, num_envs, num_groups)
+    self.rewards = torch.zeros(shape, device=self.device)
+    self.values = torch.zeros(shape, device=self.device)
+    self.returns = torch.zeros(shape, device=self.device)
+    self.advantages = torch.zeros(shape, device=self.device)
+    self.teacher_actions = (
+      torch.zeros(num_transitions_per_env, num_envs, *actions_shape, device=self.device)
+      if with_teacher_actions
+      else None
+    )
+
+  def add_transition(self, transition: RolloutStorage.Transition) -> None:
+    # rsl_rl's version views rewards as (N, 1); here they are (N, G). Otherwise the same
+    # bookkeeping as RolloutStorage.add_transition (feed-forward RL).
+    step = self.step
+    if step >= self.num_transitions_per_env:
+      raise OverflowError("rollout storage is full; call clear() before adding transitions")
+    rewards, values = transition.rewards, transition.values
+    if rewards.shape != (self.num_envs, self.num_groups):
+      raise ValueError(
+        f"grouped rewards must be ({self.num_envs}, {self.num_groups}), got {tuple(rewards.shape)}"
+      )
+    self.observations[step].copy_(transition.observations)
+    self.actions[step].copy_(transition.actions)
+    self.rewards[step].copy_(rewards)
+    self.dones[step].copy_(transition.dones.view(-1, 1))
+    self.values[step].copy_(values)
+    self.actions_log_prob[step].copy_(transition.actions_log_prob.view(-1, 1))
+    if self.distribution_params is None:
+      self.distribution_params = tuple(
+        torch.zeros(self.num_transitions_per_env, *p.shape, device=self.device)
+        for p in transition.distribution_params
+      )
+    for i, p in enumerate(transition.distribution_params):
+      self.distribution_params[i][step].copy_(p)
+    if self.teacher_actions is not None:
+      self.teacher_actions[step].copy_(transition.privileged_actions)
+    self._save_hidden_states(transition.hidden_states)
+    self.step += 1
+
+  def mini_batch_generator(self, num_mini_batches: int, num_epochs: int = 8):
+    """rsl_rl's generator, plus the teacher's action means of the same rows."""
+    if self.teacher_actions is None:
+      yield from super().mini_batch_generator(num_mini_batches, num_epochs)
+      return
+    # The base generator draws its own permutation; re-derive the rows from its batches by
+    # shuffling an index tensor the same way would couple us to its internals, so instead the
+    # teacher actions travel inside the observations for the duration of the generator.
+    key = "_teacher_actions"
+    self.observations[key] = self.teacher_actions
+    try:
+      for batch in super().mini_batch_generator(num_mini_batches, num_epochs):
+        batch.privileged_actions = batch.observations[key]
+        yield batch
+    finally:
+      del self.observations[key]
