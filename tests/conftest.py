@@ -7,9 +7,15 @@ import warnings
 from pathlib import Path
 
 import pytest
+import torch
 
 # torch warns about torch.jit.script when mjlab is imported; it is not about our code.
 warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=FutureWarning)
+
+# The suite runs many small tensor ops; on a small shared CPU machine a second intra-op thread
+# mostly waits for the core the other processes hold (benchmarks/env_step.py measured 2x slower
+# env steps with torch's default of two threads on 2 cores).
+torch.set_num_threads(1)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED_DIR = Path(os.environ.get("CWI_SHARED_DIR", REPO_ROOT.parent / "shared"))

@@ -1,0 +1,190 @@
+"""MultiCriticPPO through rsl_rl's runner on a toy task with two reward groups (it learns, in both
+the multi-critic and the single-critic mode), and its env-step bookkeeping: the style column, the
+routing by the pre-step zero-velocity flag, terminal AMP windows, the teacher's actions."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+import pytest
+import torch
+from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.storage import RolloutStorage
+from tensordict import TensorDict
+
+from cwi.learning.config import cwi_runner_cfg
+from cwi.learning.mc_ppo import MultiCriticPPO
+from cwi.learning.storage import GroupedRolloutStorage
+
+DT = 0.1
+
+
+class TwoGoalEnv:
+  """A point on the plane that must reach a target: reaching it in x is one reward group, in y
+  the other (each exp(-d^2) x dt). Episodes of 30 steps, with time-outs."""
+
+  def __init__(self, num_envs: int = 64, seed: int = 0) -> None:
+    self.num_envs, self.num_actions = num_envs, 2
+    self.max_episode_length = 30
+    self.device = torch.device("cpu")
+    self.cfg: dict = {}
+    self.step_dt = DT
+    self.generator = torch.Generator().manual_seed(seed)
+    self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long)
+    self.pos = torch.zeros(num_envs, 2)
+    self.target = torch.zeros(num_envs, 2)
+    self._reset(torch.arange(num_envs))
+
+  @property
+  def unwrapped(self) -> TwoGoalEnv:
+    return self
+
+  def _reset(self, ids: torch.Tensor) -> None:
+    n = len(ids)
+    self.pos[ids] = torch.rand(n, 2, generator=self.generator) * 2.0 - 1.0
+    self.target[ids] = torch.rand(n, 2, generator=self.generator) * 2.0 - 1.0
+    self.episode_length_buf[ids] = 0
+
+  def get_observations(self) -> TensorDict:
+    obs = torch.cat([self.pos, self.target - self.pos], dim=-1)
+    return TensorDict({"policy": obs}, batch_size=[self.num_envs])
+
+  def step(self, actions: torch.Tensor):
+    self.pos += 0.2 * torch.clamp(actions, -1.0, 1.0)
+    error = (self.pos - self.target) ** 2
+    groups = torch.exp(-4.0 * error) * DT
+    self.episode_length_buf += 1
+    time_outs = self.episode_length_buf >= self.max_episode_length
+    ids = time_outs.nonzero().flatten()
+    if len(ids):
+      self._reset(ids)
+    extras = {"reward_groups": groups, "time_outs": time_outs, "log": {}}
+    return self.get_observations(), groups.sum(-1), time_outs.long(), extras
+
+
+def _runner(env: TwoGoalEnv, single_critic: bool) -> OnPolicyRunner:
+  cfg = cwi_runner_cfg("policy", "toy")
+  cfg.obs_groups = {"actor": ("policy",), "critic": ("policy",)}
+  cfg.actor.hidden_dims = cfg.critic.hidden_dims = (32, 32)
+  cfg.num_steps_per_env = 16
+  alg = cfg.algorithm
+  alg.reward_groups = ("x", "y")
+  alg.single_critic = single_critic
+  alg.amp.mode = "none"
+  alg.learning_rate = 3e-3
+  train = asdict(cfg)
+  # mjlab's runner strips the optional model cfgs rsl_rl's models do not take.
+  for key in ("actor", "critic"):
+    for opt in ("cnn_cfg", "rnn_type", "rnn_hidden_dim", "rnn_num_layers"):
+      train[key].pop(opt, None)
+  train["critic"].pop("distribution_cfg", None)
+  return OnPolicyRunner(env, train, log_dir=None, device="cpu")
+
+
+def _mean_group_reward(env: TwoGoalEnv, runner: OnPolicyRunner, steps: int = 60) -> float:
+  policy = runner.get_inference_policy()
+  obs, total = env.get_observations(), 0.0
+  with torch.inference_mode():
+    for _ in range(steps):
+      obs, reward, _, _ = env.step(policy(obs))
+      total += float(reward.mean())
+  return total / steps
+
+
+@pytest.mark.parametrize("single_critic", [False, True])
+def test_multi_critic_ppo_learns_a_two_group_task(single_critic: bool) -> None:
+  torch.manual_seed(0)
+  env = TwoGoalEnv()
+  runner = _runner(env, single_critic)
+  alg: MultiCriticPPO = runner.alg
+  assert isinstance(alg, MultiCriticPPO) and isinstance(alg.storage, GroupedRolloutStorage)
+  assert alg.num_heads == (1 if single_critic else 2)
+  before = _mean_group_reward(TwoGoalEnv(seed=1), runner)
+  runner.learn(60)
+  after = _mean_group_reward(TwoGoalEnv(seed=1), runner)
+  # Random play scores about 0.1 of the best (2 x dt = 0.2 per step); a learned policy reaches
+  # the target within a few steps and stays.
+  assert after > 0.14 and after > before + 0.05, (before, after)
+
+
+class FakeAmp:
+  def __init__(self) -> None:
+    self.recorded: list[tuple[torch.Tensor, torch.Tensor]] = []
+
+  def reward(self, windows: torch.Tensor, zero_velocity: torch.Tensor) -> torch.Tensor:
+    # Distinguishable per env and per flag.
+    return windows[:, 0] + 10.0 * zero_velocity.float()
+
+  def record(self, windows: torch.Tensor, zero_velocity: torch.Tensor) -> None:
+    self.recorded.append((windows.clone(), zero_velocity.clone()))
+
+
+def test_style_column_uses_the_pre_step_flag_and_terminal_windows() -> None:
+  n, groups = 4, ("loco", "upper", "style")
+  obs = TensorDict(
+    {
+      "actor": torch.zeros(n, 3),
+      "amp": torch.arange(n).float()[:, None].repeat(1, 8),
+      "amp_cond": torch.zeros(n, 1),
+    },
+    batch_size=[n],
+  )
+  from rsl_rl.models import MLPModel
+
+  obs_groups = {"actor": ["actor"], "critic": ["actor"]}
+  dist = {"class_name": "GaussianDistribution", "init_std": 1.0, "std_type": "scalar"}
+  actor = MLPModel(obs, obs_groups, "actor", 2, hidden_dims=(8,), distribution_cfg=dist)
+  critic = MLPModel(obs, obs_groups, "critic", 3, hidden_dims=(8,))
+  storage = GroupedRolloutStorage(n, 2, obs, [2], 3)
+  amp = FakeAmp()
+  alg = MultiCriticPPO(actor, critic, storage, reward_groups=groups, amp=amp, step_dt=0.02)
+  pre = obs.clone()
+  pre["amp_cond"][1] = 1.0  # env 1 stands during the transition
+  alg.act(pre)
+  post = obs.clone()
+  post["amp_cond"][:] = 1.0  # after the step every goal is "zero velocity": must not matter
+  extras = {
+    "reward_groups": torch.ones(n, 3),
+    "amp_terminal": torch.full((1, 8), 7.0),
+    "amp_terminal_ids": torch.tensor([2]),
+    "time_outs": torch.zeros(n, dtype=torch.bool),
+  }
+  alg.process_env_step(post, torch.zeros(n), torch.zeros(n, dtype=torch.long), extras)
+  style = storage.rewards[0, :, 2]
+  expected = 2.0 * 0.02 * torch.tensor([0.0, 1.0 + 10.0, 7.0, 3.0])
+  assert torch.allclose(style, expected)
+  assert torch.equal(storage.rewards[0, :, :2], torch.ones(n, 2))
+  windows, flags = amp.recorded[0]
+  assert torch.equal(flags, torch.tensor([False, True, False, False]))
+  assert windows[2, 0] == 7.0
+  # The env's own buffers were not modified.
+  assert torch.equal(extras["reward_groups"], torch.ones(n, 3))
+
+
+def test_grouped_storage_hands_out_the_teacher_actions_of_each_row() -> None:
+  n, t = 6, 3
+  obs = TensorDict({"actor": torch.zeros(n, 2)}, batch_size=[n])
+  storage = GroupedRolloutStorage(n, t, obs, [2], 3, with_teacher_actions=True)
+  for step in range(t):
+    tr = RolloutStorage.Transition()
+    ident = (step * n + torch.arange(n)).float()
+    tr.observations = TensorDict({"actor": ident[:, None].repeat(1, 2)}, batch_size=[n])
+    tr.actions = torch.zeros(n, 2)
+    tr.rewards = torch.zeros(n, 3)
+    tr.dones = torch.zeros(n)
+    tr.values = torch.zeros(n, 3)
+    tr.actions_log_prob = torch.zeros(n)
+    tr.distribution_params = (torch.zeros(n, 2), torch.ones(n, 2))
+    tr.privileged_actions = -ident[:, None].repeat(1, 2)
+    storage.add_transition(tr)
+  seen = 0
+  for batch in storage.mini_batch_generator(num_mini_batches=3, num_epochs=1):
+    assert batch.advantages.shape[1] == 3
+    assert torch.equal(batch.privileged_actions, -batch.observations["actor"])
+    seen += len(batch.privileged_actions)
+  assert seen == n * t
+  assert "_teacher_actions" not in storage.observations
+  with pytest.raises(ValueError, match="grouped rewards"):
+    tr.rewards = torch.zeros(n, 1)
+    storage.clear()
+    storage.add_transition(tr)
