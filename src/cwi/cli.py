@@ -16,6 +16,7 @@ import tyro
 warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=FutureWarning)
 
 from cwi.env.play import PlayOptions  # noqa: E402
+from cwi.learning.train import TrainOptions  # noqa: E402
 from cwi.robots import get_robot, robot_names  # noqa: E402
 from cwi.robots.spec import RobotSpec  # noqa: E402
 
@@ -363,6 +364,59 @@ class Play:
     return run_play(self.task, self.options)
 
 
+def _train(stage: str, options: object) -> int:
+  from cwi.learning.train import describe, run_training
+
+  options.stage = stage  # type: ignore[attr-defined]
+  try:
+    result = run_training(options)  # type: ignore[arg-type]
+  except FloatingPointError as err:
+    print(
+      f"error: training stopped: {err}; checkpoints written before it are kept", file=sys.stderr
+    )
+    return 1
+  print(describe(result))
+  return 0
+
+
+@dataclass
+class TrainTeacher:
+  """Train the privileged teacher (multi-critic PPO with dual AMP) on Cwi-Teacher-<Robot>."""
+
+  options: Annotated[TrainOptions, tyro.conf.OmitArgPrefixes]
+
+  def run(self) -> int:
+    return _train("teacher", self.options)
+
+
+@dataclass
+class TrainStudent:
+  """Distil a teacher into the deployable student (--variant deploy) or the joint-reference
+  variant (--variant joint): multi-critic PPO on the teacher's rewards plus annealed BC toward the
+  teacher's actions (--distillation rl+bc | bc | rl); needs --teacher CKPT unless rl."""
+
+  options: Annotated[TrainOptions, tyro.conf.OmitArgPrefixes]
+
+  def run(self) -> int:
+    return _train("student", self.options)
+
+
+TrainCommand = (
+  Annotated[TrainTeacher, tyro.conf.subcommand("teacher")]
+  | Annotated[TrainStudent, tyro.conf.subcommand("student")]
+)
+
+
+@dataclass
+class Train:
+  """Train a CWI policy: logs, checkpoints, resume and a summary under --log-root."""
+
+  command: TrainCommand
+
+  def run(self) -> int:
+    return self.command.run()
+
+
 # Top-level subcommands; later stages (train, eval, export, teleop) add theirs.
 COMMANDS: dict[str, type] = {
   "robots": Robots,
@@ -370,6 +424,7 @@ COMMANDS: dict[str, type] = {
   "retarget": Retarget,
   "dataset": Dataset,
   "play": Play,
+  "train": Train,
 }
 
 

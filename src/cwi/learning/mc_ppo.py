@@ -100,6 +100,11 @@ class MultiCriticPPO(PPO):
 
   def act(self, obs: TensorDict) -> torch.Tensor:
     actions = super().act(obs)
+    if not torch.isfinite(actions).all():
+      raise FloatingPointError(
+        "the policy produced non-finite actions (check the observations' scale and the last "
+        f"losses); learning rate {self.learning_rate:.2e}"
+      )
     if self.teacher is not None:
       self.transition.privileged_actions = self.teacher(obs).detach()
     return actions
@@ -190,6 +195,8 @@ class MultiCriticPPO(PPO):
         loss = loss + bc_lambda * imitation
         terms["bc"] = imitation.item()
 
+      if not torch.isfinite(loss):
+        raise FloatingPointError(f"non-finite loss at update {self.iteration}: {terms}")
       self.optimizer.zero_grad()
       loss.backward()
       if self.is_multi_gpu:
@@ -287,4 +294,3 @@ class MultiCriticPPO(PPO):
     from cwi.learning.build import build_multi_critic_ppo
 
     return build_multi_critic_ppo(obs, env, cfg, device)
-

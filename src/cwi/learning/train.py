@@ -1,0 +1,214 @@
+"""`cwi train teacher|student`: a CWI task, the multi-critic learner, logs and checkpoints.
+
+A run lives in `<log_root>/<experiment>/<timestamp>[_<name>]/`: `params/env.yaml` and
+`params/agent.yaml` (the resolved cfgs, as mjlab's train writes them), tensorboard event files
+(or wandb when chosen), `model_<it>.pt` every `save_interval` iterations and at the end (written
+atomically: a checkpoint is never half-written), and `summary.json` at the end. A NaN in the
+observations, rewards, actions or losses stops the run with the reason; the checkpoints written
+before it stay as they were.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Literal
+
+import torch
+from mjlab.rl import MjlabOnPolicyRunner, RslRlVecEnvWrapper
+from mjlab.tasks.registry import load_env_cfg
+from mjlab.utils.os import dump_yaml
+
+from cwi.env.grouped import CwiRlEnv
+from cwi.env.tasks import task_id
+from cwi.files import write_json
+from cwi.learning.bc import BcSchedule
+from cwi.learning.build import TEACHER_ACTOR_CFG
+from cwi.learning.config import AmpMode, cwi_runner_cfg
+
+Stage = Literal["teacher", "student"]
+StudentVariant = Literal["deploy", "joint"]
+Distillation = Literal["rl+bc", "bc", "rl"]
+STUDENT_TASK_VARIANT = {"deploy": "student", "joint": "student_joint"}
+
+
+@dataclass
+class TrainOptions:
+  stage: Stage = "teacher"
+  robot: str = "oli"
+  variant: StudentVariant = "deploy"
+  """Student only: deploy (hand keypoints) or joint (plus the 17 upper joint references)."""
+  dataset: str = ""
+  num_envs: int = 4096
+  max_iterations: int = 1000
+  device: str = "cpu"
+  seed: int = 42
+  log_root: str = "logs/cwi"
+  run_name: str = ""
+  save_interval: int = 50
+  logger: Literal["tensorboard", "wandb"] = "tensorboard"
+  resume: str | None = None
+  """A checkpoint of an earlier run of the same task to continue from."""
+  amp: AmpMode = "dual"
+  single_critic: bool = False
+  teacher: str | None = None
+  """Student only: the teacher run's checkpoint."""
+  distillation: Distillation = "rl+bc"
+  bc: BcSchedule = field(
+    default_factory=lambda: BcSchedule(kind="linear", start=1.0, end=0.1, end_iter=1000)
+  )
+  init_critic_from_teacher: bool = True
+  num_steps_per_env: int = 24
+  randomization: bool = True
+
+
+@dataclass
+class TrainResult:
+  run_dir: Path
+  checkpoint: Path
+  iterations: int
+  seconds: float
+  mean_episode_reward: float | None
+  mean_episode_length: float | None
+
+
+class CwiRunner(MjlabOnPolicyRunner):
+  """mjlab's runner, with atomic checkpoints that also carry the actor's model cfg (so a student
+  run can rebuild its teacher from the checkpoint alone)."""
+
+  def save(self, path: str, infos: dict | None = None) -> None:
+    infos = {**(infos or {}), TEACHER_ACTOR_CFG: self.cfg["actor"]}
+    tmp = f"{path}.tmp"
+    super().save(tmp, infos)
+    os.replace(tmp, path)
+
+
+def task_of(options: TrainOptions) -> str:
+  if options.stage == "teacher":
+    return task_id(options.robot, "teacher")
+  return task_id(options.robot, STUDENT_TASK_VARIANT[options.variant])
+
+
+def agent_cfg(options: TrainOptions) -> dict:
+  """The runner's dict cfg for these options (what params/agent.yaml records)."""
+  task = task_of(options)
+  actor_group = "teacher" if options.stage == "teacher" else STUDENT_TASK_VARIANT[options.variant]
+  cfg = cwi_runner_cfg(actor_group, task.lower())
+  cfg.seed = options.seed
+  cfg.max_iterations = options.max_iterations
+  cfg.save_interval = options.save_interval
+  cfg.logger = options.logger
+  cfg.run_name = options.run_name
+  cfg.num_steps_per_env = options.num_steps_per_env
+  alg = cfg.algorithm
+  alg.amp.mode = options.amp
+  alg.single_critic = options.single_critic
+  if options.stage == "student":
+    if options.distillation != "rl":
+      if options.teacher is None:
+        raise ValueError("a student with BC needs --teacher CKPT (a teacher run's checkpoint)")
+      alg.teacher_checkpoint = str(options.teacher)
+      alg.bc = options.bc
+    alg.rl_coef = 0.0 if options.distillation == "bc" else 1.0
+  return asdict(cfg)
+
+
+def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> TrainResult:
+  if options.num_envs < 1 or options.max_iterations < 1:
+    raise ValueError("num_envs and max_iterations must be at least 1")
+  for path, what in ((options.resume, "--resume"), (options.teacher, "--teacher")):
+    if path is not None and not Path(path).is_file():
+      raise FileNotFoundError(f"{what}: checkpoint {path} does not exist")
+  task = task_of(options)
+  env_cfg = load_env_cfg(task)
+  env_cfg.scene.num_envs = options.num_envs
+  env_cfg.seed = options.seed
+  env_cfg.commands["upper"].dataset = options.dataset
+  if not options.randomization:
+    from cwi.env.cfg import make_env_cfg
+    from cwi.env.randomization import RandomizationCfg
+
+    variant = "teacher" if options.stage == "teacher" else STUDENT_TASK_VARIANT[options.variant]
+    env_cfg = make_env_cfg(
+      options.robot,
+      variant,
+      options.dataset,
+      options.num_envs,
+      randomization=RandomizationCfg(enabled=False),
+    )
+    env_cfg.seed = options.seed
+  train_cfg = agent_cfg(options)
+  stamp = datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
+  run_dir = Path(options.log_root).resolve() / train_cfg["experiment_name"]
+  run_dir = run_dir / (f"{stamp}_{options.run_name}" if options.run_name else stamp)
+  log(f"[cwi] {task}: {options.num_envs} envs on {options.device}, run {run_dir}")
+
+  env = CwiRlEnv(env_cfg, device=options.device)
+  wrapped = RslRlVecEnvWrapper(env, clip_actions=train_cfg.get("clip_actions"))
+  try:
+    dump_yaml(run_dir / "params" / "env.yaml", asdict(env_cfg))
+    dump_yaml(run_dir / "params" / "agent.yaml", train_cfg)
+    runner = CwiRunner(wrapped, train_cfg, str(run_dir), options.device)
+    if options.resume is not None:
+      runner.load(options.resume, map_location=options.device)
+      log(f"[cwi] resumed from {options.resume} at iteration {runner.current_learning_iteration}")
+    elif options.stage == "student" and options.init_critic_from_teacher and options.teacher:
+      _init_critic_from(runner, Path(options.teacher), log)
+    start = time.time()
+    runner.learn(options.max_iterations, init_at_random_ep_len=True)
+    seconds = time.time() - start
+  finally:
+    env.close()
+  last = runner.current_learning_iteration
+  checkpoint = run_dir / f"model_{last}.pt"
+  rewards, lengths = list(runner.logger.rewbuffer), list(runner.logger.lenbuffer)
+  result = TrainResult(
+    run_dir,
+    checkpoint,
+    options.max_iterations,
+    seconds,
+    sum(rewards) / len(rewards) if rewards else None,
+    sum(lengths) / len(lengths) if lengths else None,
+  )
+  write_json(run_dir / "summary.json", _summary(task, options, result))
+  return result
+
+
+def _init_critic_from(runner: CwiRunner, teacher: Path, log: Callable[[str], None]) -> None:
+  """Start the student's critic heads from the teacher's (same `critic` group and groups)."""
+  saved = torch.load(teacher, map_location=runner.device, weights_only=False)
+  try:
+    runner.alg.critic.load_state_dict(saved["critic_state_dict"])
+    log(f"[cwi] critic initialised from the teacher {teacher}")
+  except (KeyError, RuntimeError) as err:
+    log(f"[cwi] critic not initialised from the teacher ({err.__class__.__name__}: shapes differ)")
+
+
+def _summary(task: str, options: TrainOptions, result: TrainResult) -> dict:
+  def finite(x: float | None) -> float | None:
+    return x if x is not None and math.isfinite(x) else None
+
+  return {
+    "task": task,
+    "options": asdict(options),
+    "run_dir": str(result.run_dir),
+    "checkpoint": str(result.checkpoint),
+    "iterations": result.iterations,
+    "seconds": round(result.seconds, 2),
+    "mean_episode_reward": finite(result.mean_episode_reward),
+    "mean_episode_length": finite(result.mean_episode_length),
+  }
+
+
+def describe(result: TrainResult) -> str:
+  reward = result.mean_episode_reward
+  reward_s = f"{reward:.3f}" if reward is not None else "n/a (no episode ended)"
+  return (
+    f"trained {result.iterations} iterations in {result.seconds:.1f} s; mean episode reward "
+    f"{reward_s}\n  checkpoint {result.checkpoint}\n  logs {result.run_dir}"
+  )
