@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from cwi.env.data import ensure_synthetic_dataset
+
 # torch warns about torch.jit.script when mjlab is imported; it is not about our code.
 warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=FutureWarning)
 
@@ -27,3 +29,15 @@ def shared_path(*parts: str) -> Path:
   if not path.exists():
     pytest.skip(f"reference data not found at {path} (set CWI_SHARED_DIR to the shared folder)")
   return path
+
+
+@pytest.fixture(scope="session")
+def oli_dataset(tmp_path_factory: pytest.TempPathFactory):
+  """The synthetic Oli dataset, built once for all tests (about 8 s); read-only for tests."""
+  return ensure_synthetic_dataset("oli", tmp_path_factory.mktemp("synthetic") / "oli")
+
+
+@pytest.fixture(scope="session")
+def g1_dataset(tmp_path_factory: pytest.TempPathFactory):
+  """The synthetic G1 dataset (about 30 s to build)."""
+  return ensure_synthetic_dataset("g1", tmp_path_factory.mktemp("synthetic") / "g1")

@@ -6,21 +6,8 @@ import pytest
 from mjlab.envs import ManagerBasedRlEnvCfg
 
 from cwi.env.cfg import make_env_cfg
-from cwi.env.data import ensure_synthetic_dataset
 from cwi.env.randomization import RandomizationCfg
 from cwi.env.resets import DataResetCfg
-
-
-@pytest.fixture(scope="session")
-def oli_dataset(tmp_path_factory: pytest.TempPathFactory):
-  """The synthetic Oli dataset, built once for all env tests (about 8 s); read-only for tests."""
-  return ensure_synthetic_dataset("oli", tmp_path_factory.mktemp("synthetic") / "oli")
-
-
-@pytest.fixture(scope="session")
-def g1_dataset(tmp_path_factory: pytest.TempPathFactory):
-  """The synthetic G1 dataset (about 30 s to build)."""
-  return ensure_synthetic_dataset("g1", tmp_path_factory.mktemp("synthetic") / "g1")
 
 
 def exact_env_cfg(robot: str, variant: str, dataset, num_envs: int) -> ManagerBasedRlEnvCfg:

@@ -1,0 +1,65 @@
+"""`cwi train`: one teacher iteration, then one student iteration on each Oli student task from
+that teacher (CPU, a few envs), with what a run leaves behind; bad input is refused by name."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from cwi.cli import main
+from cwi.learning.build import TEACHER_ACTOR_CFG
+from cwi.learning.train import TrainOptions, run_training
+
+
+def _options(tmp_path, dataset, **kw) -> TrainOptions:
+  return TrainOptions(
+    num_envs=4,
+    max_iterations=1,
+    num_steps_per_env=4,
+    dataset=str(dataset),
+    log_root=str(tmp_path / "logs"),
+    save_interval=1,
+    **kw,
+  )
+
+
+@pytest.fixture(scope="module")
+def teacher_run(tmp_path_factory, oli_dataset):
+  tmp = tmp_path_factory.mktemp("teacher")
+  return run_training(_options(tmp, oli_dataset), log=lambda _: None)
+
+
+def test_teacher_iteration_writes_a_complete_run(teacher_run) -> None:
+  run = teacher_run.run_dir
+  assert teacher_run.checkpoint.is_file()
+  assert not list(run.glob("*.tmp"))
+  assert (run / "params" / "env.yaml").is_file() and (run / "params" / "agent.yaml").is_file()
+  summary = json.loads((run / "summary.json").read_text())
+  assert summary["task"] == "Cwi-Teacher-Oli" and summary["iterations"] == 1
+  saved = torch.load(teacher_run.checkpoint, weights_only=False)
+  assert {"actor_state_dict", "critic_state_dict", "amp_state_dict"} <= set(saved)
+  assert saved["infos"][TEACHER_ACTOR_CFG]["hidden_dims"]
+  # One value head per group.
+  last = [v for k, v in saved["critic_state_dict"].items() if k.endswith("weight")][-1]
+  assert last.shape[0] == 3
+
+
+@pytest.mark.parametrize("variant", ["deploy", "joint"])
+def test_student_iteration_from_the_teacher(tmp_path, oli_dataset, teacher_run, variant) -> None:
+  options = _options(tmp_path, oli_dataset, variant=variant, teacher=str(teacher_run.checkpoint))
+  options.stage = "student"
+  result = run_training(options, log=lambda _: None)
+  saved = torch.load(result.checkpoint, weights_only=False)
+  assert saved["cwi_iteration"] == 1
+  task = "Cwi-Student-Oli" if variant == "deploy" else "Cwi-Student-Oli-Joint"
+  assert json.loads((result.run_dir / "summary.json").read_text())["task"] == task
+
+
+def test_bad_input_is_named(tmp_path, capsys) -> None:
+  missing = tmp_path / "nope.pt"
+  assert main(["train", "student", "--teacher", str(missing), "--num-envs", "2"]) == 2
+  assert str(missing) in capsys.readouterr().err
+  with pytest.raises(ValueError, match="--teacher"):
+    run_training(TrainOptions(stage="student", num_envs=2, max_iterations=1), log=print)
