@@ -62,6 +62,22 @@ def term_groups(reward_term_names: Iterable[str]) -> dict[str, str]:
   return groups
 
 
+def group_matrix(term_names: list[str], device: str | torch.device) -> torch.Tensor:
+  """(n_terms, len(REWARD_GROUPS)) 0/1: term i sums into the column of its group."""
+  groups = term_groups(term_names)
+  matrix = torch.zeros(len(term_names), len(REWARD_GROUPS), dtype=torch.float, device=device)
+  for i, name in enumerate(term_names):
+    matrix[i, REWARD_GROUPS.index(groups[name])] = 1.0
+  return matrix
+
+
+def group_rewards_of(manager: RewardManager, matrix: torch.Tensor, dt: float) -> torch.Tensor:
+  """(N, len(REWARD_GROUPS)) the last computed step of a plain mjlab `RewardManager`, split by
+  `matrix` (from `group_matrix`), dt-scaled as mjlab's `scale_rewards_by_dt=True` does: what
+  `GroupedRewardManager` reports, for envs built without `CwiRlEnv` (mjlab's own train/play)."""
+  return manager._step_reward @ matrix * dt
+
+
 class GroupedRewardManager(RewardManager):
   """mjlab's reward manager plus `group_reward` (N, len(REWARD_GROUPS)): per group, the sum of its
   terms' weighted (and, as configured, dt-scaled) step values, so `group_reward.sum(-1)` equals
@@ -78,13 +94,7 @@ class GroupedRewardManager(RewardManager):
     # Kept here rather than read back from mjlab's private `_scale_by_dt`.
     self.scale_by_dt = scale_by_dt
     self.reward_group_names: tuple[str, ...] = REWARD_GROUPS
-    groups = term_groups(self.active_terms)
-    # (n_terms, n_groups) 0/1: term i sums into column group(i).
-    self.group_matrix = torch.zeros(
-      len(self.active_terms), len(REWARD_GROUPS), dtype=torch.float, device=self.device
-    )
-    for i, name in enumerate(self.active_terms):
-      self.group_matrix[i, REWARD_GROUPS.index(groups[name])] = 1.0
+    self.group_matrix = group_matrix(self.active_terms, self.device)
     self.group_reward = torch.zeros(
       self.num_envs, len(REWARD_GROUPS), dtype=torch.float, device=self.device
     )

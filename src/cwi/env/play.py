@@ -86,8 +86,8 @@ def run_play(task: str, options: PlayOptions) -> int:
   if options.viewer == "none" and options.steps < 1:
     raise ValueError(f"--steps must be at least 1 without a viewer, got {options.steps}")
 
-  from mjlab.rl import MjlabOnPolicyRunner, RslRlVecEnvWrapper
-  from mjlab.tasks.registry import load_env_cfg, load_rl_cfg, load_runner_cls
+  from mjlab.rl import RslRlVecEnvWrapper
+  from mjlab.tasks.registry import load_env_cfg, load_rl_cfg
   from mjlab.utils.torch import configure_torch_backends
 
   from cwi.env.grouped import CwiRlEnv
@@ -110,11 +110,18 @@ def run_play(task: str, options: PlayOptions) -> int:
   )
   try:
     if checkpoint is not None:
+      from cwi.learning.build import load_actor
+
       print(f"[INFO]: Loading checkpoint: {checkpoint}")
-      runner_cls = load_runner_cls(task) or MjlabOnPolicyRunner
-      runner = runner_cls(env, asdict(agent_cfg), device=device)
-      runner.load(str(checkpoint), load_cfg={"actor": True}, strict=True, map_location=device)
-      policy: Policy = runner.get_inference_policy(device=device)
+      actor = load_actor(
+        checkpoint,
+        env.get_observations(),
+        agent_cfg.obs_groups["actor"],
+        env.num_actions,
+        device,
+        fallback_cfg=asdict(agent_cfg.actor),
+      )
+      policy: Policy = actor
     else:
       policy = dummy_policy(env, options.agent or "zero")
     _run_viewer(env, policy, options)

@@ -42,14 +42,16 @@ def parse_task_id(task: str) -> tuple[str, Variant]:
 
 
 def rl_cfg(robot: str, variant: Variant) -> RslRlOnPolicyRunnerCfg:
-  """mjlab's PPO runner cfg on the variant's actor group and the privileged critic group (plain
-  PPO on the scalar reward until `cwi.learning` provides the multi-critic runner)."""
-  return RslRlOnPolicyRunnerCfg(
-    obs_groups={"actor": (ACTOR_GROUP[variant],), "critic": ("critic",)},
-    experiment_name=task_id(robot, variant).lower(),
-    logger="tensorboard",
-    max_iterations=30_000,
-  )
+  """The CWI learner (multi-critic PPO with dual AMP; `cwi.learning`) on the variant's actor
+  group. A student task trains with RL only unless a teacher is given
+  (`--agent.algorithm.teacher-checkpoint`, with the BC schedule below)."""
+  from cwi.learning.bc import BcSchedule
+  from cwi.learning.config import cwi_runner_cfg
+
+  cfg = cwi_runner_cfg(ACTOR_GROUP[variant], task_id(robot, variant).lower())
+  if variant != "teacher":
+    cfg.algorithm.bc = BcSchedule(kind="linear", start=1.0, end=0.1, end_iter=1000)
+  return cfg
 
 
 def register() -> None:

@@ -82,14 +82,37 @@ def build_multi_critic_ppo(obs: TensorDict, env: VecEnv, cfg: dict, device: str)
     teacher=teacher,
     bc=bc,
     rl_coef=float(cwi.get("rl_coef", 1.0)),
+    reward_split=_reward_split(unwrapped, groups, device),
     device=device,
     multi_gpu_cfg=cfg.get("multi_gpu"),
     **alg_cfg,
   )
 
 
+def _reward_split(env: Any, groups: tuple[str, ...], device: str):
+  """For envs that are not `CwiRlEnv` (mjlab's train builds a plain ManagerBasedRlEnv): split
+  its reward manager's last step into the groups; None when the env reports them itself."""
+  from cwi.env.grouped import CwiRlEnv, group_matrix, group_rewards_of
+  from cwi.env.rewards import REWARD_GROUPS
+
+  if isinstance(env, CwiRlEnv) or not hasattr(env, "reward_manager"):
+    return None
+  if groups != REWARD_GROUPS:
+    raise ValueError(f"reward groups {groups} differ from the env's {REWARD_GROUPS}")
+  manager = env.reward_manager
+  matrix = group_matrix(manager.active_terms, device)
+  return lambda: group_rewards_of(manager, matrix, env.step_dt)
+
+
 def _model(obs: TensorDict, cfg: dict, obs_set: str, model_cfg: dict, out: int) -> MLPModel:
   model_cfg = dict(model_cfg)
+  # As mjlab's runner does: rsl_rl's MLPModel takes none of the unset optional cfgs.
+  for key in ("cnn_cfg", "distribution_cfg"):
+    if model_cfg.get(key) is None:
+      model_cfg.pop(key, None)
+  if model_cfg.get("rnn_type") is None:
+    for key in ("rnn_type", "rnn_hidden_dim", "rnn_num_layers"):
+      model_cfg.pop(key, None)
   cls = resolve_callable(model_cfg.pop("class_name"))
   if isinstance(model_cfg.get("distribution_cfg"), dict):
     # rsl_rl pops class_name from it; keep the caller's cfg intact for the checkpoint infos.
@@ -122,20 +145,37 @@ def load_teacher(
   checkpoint: str | Path, obs: TensorDict, cfg: dict, num_actions: int, device: str
 ) -> MLPModel:
   """The teacher's actor from a teacher run's checkpoint, on the `teacher` observation set."""
+  return load_actor(
+    checkpoint, obs, cfg["obs_groups"]["teacher"], num_actions, device, cfg["actor"]
+  )
+
+
+def load_actor(
+  checkpoint: str | Path,
+  obs: TensorDict,
+  groups: list[str] | tuple[str, ...],
+  num_actions: int,
+  device: str,
+  fallback_cfg: dict | None = None,
+) -> MLPModel:
+  """The actor of an rsl_rl checkpoint as a model on observation `groups`, in eval mode. Its
+  model cfg comes from the checkpoint (`cwi train` stores it), else from `fallback_cfg`."""
   path = Path(checkpoint)
   if not path.is_file():
-    raise FileNotFoundError(f"teacher checkpoint {path} does not exist")
+    raise FileNotFoundError(f"checkpoint {path} does not exist")
   saved = torch.load(path, map_location=device, weights_only=False)
   if "actor_state_dict" not in saved:
     raise ValueError(f"{path}: not an rsl_rl checkpoint (no 'actor_state_dict')")
-  actor_cfg = (saved.get("infos") or {}).get(TEACHER_ACTOR_CFG) or cfg["actor"]
-  teacher_cfg = {**cfg, "obs_groups": {**cfg["obs_groups"], "actor": cfg["obs_groups"]["teacher"]}}
-  teacher = _model(obs, teacher_cfg, "actor", actor_cfg, num_actions).to(device)
+  actor_cfg = (saved.get("infos") or {}).get(TEACHER_ACTOR_CFG) or fallback_cfg
+  if actor_cfg is None:
+    raise ValueError(f"{path}: no actor model cfg in the checkpoint and none given")
+  actor = _model(obs, {"obs_groups": {"actor": list(groups)}}, "actor", actor_cfg, num_actions)
+  actor = actor.to(device)
   try:
-    teacher.load_state_dict(saved["actor_state_dict"])
+    actor.load_state_dict(saved["actor_state_dict"])
   except RuntimeError as err:
     raise ValueError(
-      f"{path}: the teacher's actor does not fit the 'teacher' observations of this task "
-      f"({teacher.obs_dim} inputs): {err}"
+      f"{path}: the actor does not fit the observation groups {list(groups)} of this task "
+      f"({actor.obs_dim} inputs): {err}"
     ) from err
-  return teacher.eval()
+  return actor.eval()

@@ -12,6 +12,7 @@ in each mini-batch, A = sum_i w_i A_i in the clipped surrogate, one (clipped) va
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from itertools import chain
 from typing import Any
 
@@ -65,6 +66,7 @@ class MultiCriticPPO(PPO):
     teacher: MLPModel | None = None,
     bc: BcSchedule | None = None,
     rl_coef: float = 1.0,
+    reward_split: Callable[[], torch.Tensor] | None = None,
     **ppo_kwargs: Any,
   ) -> None:
     super().__init__(actor, critic, storage, **ppo_kwargs)
@@ -92,6 +94,8 @@ class MultiCriticPPO(PPO):
       raise ValueError("distillation needs both a teacher and a BC schedule (or neither)")
     self.bc = bc
     self.rl_coef = rl_coef
+    self.reward_split = reward_split
+    """Fallback source of the (N, G) group rewards when the env's extras lack them."""
     self.iteration = 0
     """Updates done so far: the BC schedule's argument (restored from checkpoints)."""
     self.last_group_rewards = torch.zeros(self.num_heads, device=self.device)
@@ -132,12 +136,16 @@ class MultiCriticPPO(PPO):
     self, obs: TensorDict, rewards: torch.Tensor, extras: dict[str, Any]
   ) -> torch.Tensor:
     """(N, G) this step's rewards per group, the style column from the discriminators."""
-    if "reward_groups" not in extras:
+    if "reward_groups" in extras:
+      groups = extras["reward_groups"].to(self.device).clone()
+    elif self.reward_split is not None:
+      # A plain ManagerBasedRlEnv (mjlab's own train script): split its reward manager's step.
+      groups = self.reward_split().to(self.device)
+    else:
       raise KeyError(
         "extras has no 'reward_groups': build the env as cwi.env.grouped.CwiRlEnv (multi-critic "
         "PPO needs the reward split over the groups)"
       )
-    groups = extras["reward_groups"].to(self.device).clone()
     if self.amp is None or self.style_index is None:
       return groups
     windows = obs[AMP_OBS].clone()

@@ -14,14 +14,14 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import Literal
 
 import torch
 from mjlab.rl import MjlabOnPolicyRunner, RslRlVecEnvWrapper
-from mjlab.tasks.registry import load_env_cfg
+from mjlab.tasks.registry import load_env_cfg, load_rl_cfg
 from mjlab.utils.os import dump_yaml
 
 from cwi.env.grouped import CwiRlEnv
@@ -29,7 +29,7 @@ from cwi.env.tasks import task_id
 from cwi.files import write_json
 from cwi.learning.bc import BcSchedule
 from cwi.learning.build import TEACHER_ACTOR_CFG
-from cwi.learning.config import AmpMode, cwi_runner_cfg
+from cwi.learning.config import AmpMode
 
 Stage = Literal["teacher", "student"]
 StudentVariant = Literal["deploy", "joint"]
@@ -59,9 +59,8 @@ class TrainOptions:
   teacher: str | None = None
   """Student only: the teacher run's checkpoint."""
   distillation: Distillation = "rl+bc"
-  bc: BcSchedule = field(
-    default_factory=lambda: BcSchedule(kind="linear", start=1.0, end=0.1, end_iter=1000)
-  )
+  bc: BcSchedule | None = None
+  """Student only: lambda(it) of the BC term; None keeps the task's (1.0 -> 0.1 over 1000 its)."""
   init_critic_from_teacher: bool = True
   num_steps_per_env: int = 24
   randomization: bool = True
@@ -95,10 +94,9 @@ def task_of(options: TrainOptions) -> str:
 
 
 def agent_cfg(options: TrainOptions) -> dict:
-  """The runner's dict cfg for these options (what params/agent.yaml records)."""
-  task = task_of(options)
-  actor_group = "teacher" if options.stage == "teacher" else STUDENT_TASK_VARIANT[options.variant]
-  cfg = cwi_runner_cfg(actor_group, task.lower())
+  """The runner's dict cfg for these options (what params/agent.yaml records): the task's
+  registered learner cfg with the options applied."""
+  cfg = load_rl_cfg(task_of(options))
   cfg.seed = options.seed
   cfg.max_iterations = options.max_iterations
   cfg.save_interval = options.save_interval
@@ -109,11 +107,13 @@ def agent_cfg(options: TrainOptions) -> dict:
   alg.amp.mode = options.amp
   alg.single_critic = options.single_critic
   if options.stage == "student":
-    if options.distillation != "rl":
+    if options.distillation == "rl":
+      alg.teacher_checkpoint, alg.bc = None, None
+    else:
       if options.teacher is None:
         raise ValueError("a student with BC needs --teacher CKPT (a teacher run's checkpoint)")
       alg.teacher_checkpoint = str(options.teacher)
-      alg.bc = options.bc
+      alg.bc = options.bc or alg.bc
     alg.rl_coef = 0.0 if options.distillation == "bc" else 1.0
   return asdict(cfg)
 
