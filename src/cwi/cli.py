@@ -15,6 +15,7 @@ import tyro
 # torch warns about torch.jit.script when mjlab is imported; it says nothing about the user's run.
 warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=FutureWarning)
 
+from cwi.demo import DemoOptions  # noqa: E402
 from cwi.env.play import PlayOptions  # noqa: E402
 from cwi.learning.train import TrainOptions  # noqa: E402
 from cwi.robots import get_robot, robot_names  # noqa: E402
@@ -417,6 +418,20 @@ class Train:
     return self.command.run()
 
 
+@dataclass
+class Demo:
+  """The whole pipeline with no data, in minutes on a CPU: synthetic dataset, a few teacher and
+  student iterations, the student evaluated, a report (prints where everything was written)."""
+
+  options: Annotated[DemoOptions, tyro.conf.OmitArgPrefixes]
+
+  def run(self) -> int:
+    from cwi.demo import run_demo
+
+    run_demo(self.options)
+    return 0
+
+
 # Top-level subcommands; later stages (train, eval, export, teleop) add theirs.
 COMMANDS: dict[str, type] = {
   "robots": Robots,
@@ -425,6 +440,7 @@ COMMANDS: dict[str, type] = {
   "dataset": Dataset,
   "play": Play,
   "train": Train,
+  "demo": Demo,
 }
 
 

@@ -63,3 +63,25 @@ def test_bad_input_is_named(tmp_path, capsys) -> None:
   assert str(missing) in capsys.readouterr().err
   with pytest.raises(ValueError, match="--teacher"):
     run_training(TrainOptions(stage="student", num_envs=2, max_iterations=1), log=print)
+
+
+def test_demo_runs_every_stage_and_writes_its_report(tmp_path, oli_dataset, monkeypatch) -> None:
+  from cwi.demo import DemoOptions, run_demo
+
+  # The demo builds (or finds) the cached synthetic dataset; point it at the session's.
+  monkeypatch.setattr("cwi.env.data.ensure_synthetic_dataset", lambda robot: oli_dataset)
+  options = DemoOptions(
+    out=str(tmp_path / "demo"),
+    num_envs=2,
+    teacher_iterations=1,
+    student_iterations=1,
+    eval_steps=5,
+  )
+  lines: list[str] = []
+  report = run_demo(options, log=lines.append)
+  out = tmp_path / "demo"
+  assert json.loads((out / "report.json").read_text()) == report
+  assert "student on" in (out / "report.txt").read_text()
+  assert set(report["evaluation"]["metrics"]) >= {"lin_vel_error", "hand_pos_error_m"}
+  assert any(str(out / "report.txt") in line for line in lines)
+  assert torch.load(report["student_checkpoint"], weights_only=False)["cwi_iteration"] == 1
