@@ -72,13 +72,17 @@ def _runner(env: TwoGoalEnv, single_critic: bool) -> OnPolicyRunner:
   alg.single_critic = single_critic
   alg.amp.mode = "none"
   alg.learning_rate = 3e-3
+  return OnPolicyRunner(env, _train_dict(cfg), log_dir=None, device="cpu")
+
+
+def _train_dict(cfg) -> dict:
   train = asdict(cfg)
   # mjlab's runner strips the optional model cfgs rsl_rl's models do not take.
   for key in ("actor", "critic"):
     for opt in ("cnn_cfg", "rnn_type", "rnn_hidden_dim", "rnn_num_layers"):
       train[key].pop(opt, None)
   train["critic"].pop("distribution_cfg", None)
-  return OnPolicyRunner(env, train, log_dir=None, device="cpu")
+  return train
 
 
 def _mean_group_reward(env: TwoGoalEnv, runner: OnPolicyRunner, steps: int = 60) -> float:
@@ -188,3 +192,39 @@ def test_grouped_storage_hands_out_the_teacher_actions_of_each_row() -> None:
     tr.rewards = torch.zeros(n, 1)
     storage.clear()
     storage.add_transition(tr)
+
+
+def test_pure_bc_distils_a_teacher_through_the_runner(tmp_path) -> None:
+  # A fixed random "teacher" actor on the same observations; the student, trained by pure BC
+  # (rl_coef 0) on its own rollouts, must reproduce the teacher's mean actions.
+  from rsl_rl.models import MLPModel
+
+  from cwi.learning.bc import BcSchedule
+  from cwi.learning.build import TEACHER_ACTOR_CFG
+
+  torch.manual_seed(0)
+  env = TwoGoalEnv()
+  obs = env.get_observations()
+  actor_cfg = {"class_name": "MLPModel", "hidden_dims": [16], "activation": "elu"}
+  teacher = MLPModel(obs, {"actor": ["policy"]}, "actor", 2, hidden_dims=[16])
+  path = tmp_path / "teacher.pt"
+  torch.save(
+    {"actor_state_dict": teacher.state_dict(), "infos": {TEACHER_ACTOR_CFG: actor_cfg}}, path
+  )
+  cfg = cwi_runner_cfg("policy", "toy")
+  cfg.obs_groups = {"actor": ("policy",), "critic": ("policy",), "teacher": ("policy",)}
+  cfg.actor.hidden_dims = cfg.critic.hidden_dims = (32, 32)
+  cfg.num_steps_per_env = 16
+  alg = cfg.algorithm
+  alg.reward_groups, alg.amp.mode, alg.learning_rate = ("x", "y"), "none", 3e-3
+  alg.teacher_checkpoint, alg.rl_coef = str(path), 0.0
+  alg.bc = BcSchedule(kind="constant", start=1.0)
+  alg.schedule = "fixed"
+  runner = OnPolicyRunner(env, _train_dict(cfg), log_dir=None, device="cpu")
+  held_out = TwoGoalEnv(seed=3).get_observations()
+  with torch.inference_mode():
+    before = (runner.alg.actor(held_out) - teacher(held_out)).abs().mean()
+  runner.learn(40)
+  with torch.inference_mode():
+    after = (runner.alg.actor(held_out) - teacher(held_out)).abs().mean()
+  assert after < 0.05 and after < 0.2 * before, (float(before), float(after))

@@ -348,6 +348,7 @@ class AmpStyle:
         loss, stats = lsgan_gp_loss(disc, expert, policy, self.w_gp)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        _all_reduce_gradients(disc)
         optimizer.step()
         # After the step, so each loss saw one fixed normalisation; one call on both batches equals
         # two (the running moments merge exactly).
@@ -382,3 +383,15 @@ class AmpStyle:
     if flags.shape[0] != n:
       raise ValueError(f"zero_velocity {tuple(zero_velocity.shape)}: expected ({n},) or ({n}, 1)")
     return flags if flags.dtype == torch.bool else flags != 0
+
+
+def _all_reduce_gradients(module: nn.Module) -> None:
+  """Average the gradients over the processes of a multi-GPU run (as rsl_rl does for the policy);
+  a no-op in a single process."""
+  if not (torch.distributed.is_available() and torch.distributed.is_initialized()):
+    return
+  world = torch.distributed.get_world_size()
+  for p in module.parameters():
+    if p.grad is not None:
+      torch.distributed.all_reduce(p.grad, op=torch.distributed.ReduceOp.SUM)
+      p.grad /= world
