@@ -14,7 +14,7 @@ from tensordict import TensorDict
 
 from cwi.learning.config import cwi_runner_cfg
 from cwi.learning.mc_ppo import MultiCriticPPO
-from cwi.learning.storage import GroupedRolloutStorage
+from cwi.learning.storage import TEACHER_ACTIONS_KEY, GroupedRolloutStorage
 
 DT = 0.1
 
@@ -187,7 +187,7 @@ def test_grouped_storage_hands_out_the_teacher_actions_of_each_row() -> None:
     assert torch.equal(batch.privileged_actions, -batch.observations["actor"])
     seen += len(batch.privileged_actions)
   assert seen == n * t
-  assert "_teacher_actions" not in storage.observations
+  assert TEACHER_ACTIONS_KEY not in storage.observations
   with pytest.raises(ValueError, match="grouped rewards"):
     tr.rewards = torch.zeros(n, 1)
     storage.clear()

@@ -99,6 +99,7 @@ class MultiCriticPPO(PPO):
     self.iteration = 0
     """Updates done so far: the BC schedule's argument (restored from checkpoints)."""
     self.last_group_rewards = torch.zeros(self.num_heads, device=self.device)
+    storage.batch_groups = tuple(dict.fromkeys([*actor.obs_groups, *critic.obs_groups]))
 
   # Rollout.
 
@@ -169,7 +170,7 @@ class MultiCriticPPO(PPO):
   # Update.
 
   def update(self) -> dict[str, float]:
-    sums: dict[str, float] = {}
+    sums: dict[str, torch.Tensor] = {}
     bc_lambda = self.bc.value(self.iteration) if self.bc is not None else 0.0
     updates = 0
     for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
@@ -191,20 +192,17 @@ class MultiCriticPPO(PPO):
       loss = self.rl_coef * (
         surrogate + self.value_loss_coef * value_loss - self.entropy_coef * entropy.mean()
       )
-      terms = {
-        "surrogate": surrogate.item(),
-        "value": value_loss.item(),
-        "entropy": entropy.mean().item(),
-      }
+      terms = {"surrogate": surrogate, "value": value_loss, "entropy": entropy.mean()}
       for name, v in zip(self._head_names(), value_losses, strict=True):
-        terms[f"value_{name}"] = v.item()
+        terms[f"value_{name}"] = v
       if self.bc is not None:
         imitation = bc_loss(self.actor.output_mean, batch.privileged_actions)
         loss = loss + bc_lambda * imitation
-        terms["bc"] = imitation.item()
+        terms["bc"] = imitation
 
       if not torch.isfinite(loss):
-        raise FloatingPointError(f"non-finite loss at update {self.iteration}: {terms}")
+        values = {k: float(v) for k, v in terms.items()}
+        raise FloatingPointError(f"non-finite loss at update {self.iteration}: {values}")
       self.optimizer.zero_grad()
       loss.backward()
       if self.is_multi_gpu:
@@ -213,10 +211,13 @@ class MultiCriticPPO(PPO):
       nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
       self.optimizer.step()
       for k, v in terms.items():
-        sums[k] = sums.get(k, 0.0) + v
+        sums[k] = sums[k] + v.detach() if k in sums else v.detach()
       updates += 1
 
-    out = {k: v / max(updates, 1) for k, v in sums.items()}
+    # One host sync for all the means (the finiteness check above is one per mini-batch).
+    names = list(sums)
+    means = (torch.stack([sums[k] for k in names]) / max(updates, 1)).tolist() if names else []
+    out: dict[str, float] = dict(zip(names, means, strict=True))
     if self.bc is not None:
       out["bc_lambda"] = bc_lambda
     for name, r in zip(self._head_names(), self.last_group_rewards.tolist(), strict=True):

@@ -7,6 +7,8 @@ import torch
 from rsl_rl.storage import RolloutStorage
 from tensordict import TensorDict
 
+TEACHER_ACTIONS_KEY = "_teacher_actions"
+
 
 class GroupedRolloutStorage(RolloutStorage):
   """`RolloutStorage("rl", ...)` whose rewards, values, returns and advantages are (T, N, G).
@@ -32,6 +34,9 @@ class GroupedRolloutStorage(RolloutStorage):
     self.values = torch.zeros(shape, device=self.device)
     self.returns = torch.zeros(shape, device=self.device)
     self.advantages = torch.zeros(shape, device=self.device)
+    self.batch_groups: tuple[str, ...] | None = None
+    """The observation groups mini-batches carry (gathering the AMP and teacher groups the PPO
+    update never reads costs a few % of it); None: all."""
     self.teacher_actions = (
       torch.zeros(num_transitions_per_env, num_envs, *actions_shape, device=self.device)
       if with_teacher_actions
@@ -68,18 +73,20 @@ class GroupedRolloutStorage(RolloutStorage):
     self.step += 1
 
   def mini_batch_generator(self, num_mini_batches: int, num_epochs: int = 8):
-    """rsl_rl's generator, plus the teacher's action means of the same rows."""
-    if self.teacher_actions is None:
-      yield from super().mini_batch_generator(num_mini_batches, num_epochs)
-      return
-    # The base generator draws its own permutation; re-derive the rows from its batches by
-    # shuffling an index tensor the same way would couple us to its internals, so instead the
-    # teacher actions travel inside the observations for the duration of the generator.
-    key = "_teacher_actions"
-    self.observations[key] = self.teacher_actions
+    """rsl_rl's generator over only the observation groups the update reads (`batch_groups`,
+    set by the algorithm; all when None), plus the teacher's action means of the same rows."""
+    full = self.observations
+    keys = list(full.keys()) if self.batch_groups is None else list(self.batch_groups)
+    view = full.select(*keys)
+    # rsl_rl's generator draws its own permutation of the rows, so the teacher actions travel
+    # inside the observations for the duration of the generator.
+    if self.teacher_actions is not None:
+      view[TEACHER_ACTIONS_KEY] = self.teacher_actions
+    self.observations = view
     try:
       for batch in super().mini_batch_generator(num_mini_batches, num_epochs):
-        batch.privileged_actions = batch.observations[key]
+        if self.teacher_actions is not None:
+          batch.privileged_actions = batch.observations[TEACHER_ACTIONS_KEY]
         yield batch
     finally:
-      del self.observations[key]
+      self.observations = full
