@@ -76,17 +76,12 @@ def _obs(stage: str, n: int, device: str, gen: torch.Generator):
 def _cfg(config: str) -> dict:
   """The registered Oli task's learner cfg (`cwi.env.tasks.rl_cfg`) as the runner's dict."""
   from cwi.env.tasks import rl_cfg
+  from cwi.learning.build import without_unset_options
 
   cfg = asdict(rl_cfg("oli", "student" if config == "student" else "teacher"))
   cfg["obs_groups"] = {k: list(v) for k, v in cfg["obs_groups"].items()}
   for key in ("actor", "critic"):  # as MjlabOnPolicyRunner strips them before building
-    model = cfg[key]
-    for opt in ("cnn_cfg", "distribution_cfg"):
-      if model.get(opt) is None:
-        model.pop(opt, None)
-    if model.get("rnn_type") is None:
-      for opt in ("rnn_type", "rnn_hidden_dim", "rnn_num_layers"):
-        model.pop(opt, None)
+    cfg[key] = without_unset_options(cfg[key])
   if config in ("ppo", "rsl_rl"):
     cfg["algorithm"]["amp"]["mode"] = "none"
   return cfg

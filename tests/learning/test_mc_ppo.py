@@ -12,6 +12,7 @@ from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.storage import RolloutStorage
 from tensordict import TensorDict
 
+from cwi.learning.build import without_unset_options
 from cwi.learning.config import cwi_runner_cfg
 from cwi.learning.mc_ppo import MultiCriticPPO
 from cwi.learning.storage import TEACHER_ACTIONS_KEY, GroupedRolloutStorage
@@ -77,11 +78,8 @@ def _runner(env: TwoGoalEnv, single_critic: bool) -> OnPolicyRunner:
 
 def _train_dict(cfg) -> dict:
   train = asdict(cfg)
-  # mjlab's runner strips the optional model cfgs rsl_rl's models do not take.
   for key in ("actor", "critic"):
-    for opt in ("cnn_cfg", "rnn_type", "rnn_hidden_dim", "rnn_num_layers"):
-      train[key].pop(opt, None)
-  train["critic"].pop("distribution_cfg", None)
+    train[key] = without_unset_options(train[key])
   return train
 
 

@@ -104,15 +104,21 @@ def _reward_split(env: Any, groups: tuple[str, ...], device: str):
   return lambda: group_rewards_of(manager, matrix, env.step_dt)
 
 
-def _model(obs: TensorDict, cfg: dict, obs_set: str, model_cfg: dict, out: int) -> MLPModel:
+def without_unset_options(model_cfg: dict) -> dict:
+  """A copy of an mjlab model cfg dict without the unset optional cfgs rsl_rl's MLPModel does not
+  take (what MjlabOnPolicyRunner strips before building)."""
   model_cfg = dict(model_cfg)
-  # As mjlab's runner does: rsl_rl's MLPModel takes none of the unset optional cfgs.
   for key in ("cnn_cfg", "distribution_cfg"):
     if model_cfg.get(key) is None:
       model_cfg.pop(key, None)
   if model_cfg.get("rnn_type") is None:
     for key in ("rnn_type", "rnn_hidden_dim", "rnn_num_layers"):
       model_cfg.pop(key, None)
+  return model_cfg
+
+
+def _model(obs: TensorDict, cfg: dict, obs_set: str, model_cfg: dict, out: int) -> MLPModel:
+  model_cfg = without_unset_options(model_cfg)
   cls = resolve_callable(model_cfg.pop("class_name"))
   if isinstance(model_cfg.get("distribution_cfg"), dict):
     # rsl_rl pops class_name from it; keep the caller's cfg intact for the checkpoint infos.
