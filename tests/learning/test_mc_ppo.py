@@ -226,3 +226,20 @@ def test_pure_bc_distils_a_teacher_through_the_runner(tmp_path) -> None:
   with torch.inference_mode():
     after = (runner.alg.actor(held_out) - teacher(held_out)).abs().mean()
   assert after < 0.05 and after < 0.2 * before, (float(before), float(after))
+
+
+def test_non_finite_actions_stop_the_run_and_keep_earlier_checkpoints(tmp_path) -> None:
+  torch.manual_seed(0)
+  env = TwoGoalEnv(num_envs=8)
+  runner = _runner(env, single_critic=False)
+  runner.learn(1)
+  good = tmp_path / "model_0.pt"
+  runner.save(str(good))
+  before = good.read_bytes()
+  with torch.no_grad():
+    # The MLP's weights only: the policy's mean goes NaN, its std stays valid.
+    for p in runner.alg.actor.mlp.parameters():
+      p.fill_(float("nan"))
+  with pytest.raises(FloatingPointError, match="non-finite actions"):
+    runner.learn(1)
+  assert good.read_bytes() == before

@@ -85,3 +85,12 @@ def test_demo_runs_every_stage_and_writes_its_report(tmp_path, oli_dataset, monk
   assert set(report["evaluation"]["metrics"]) >= {"lin_vel_error", "hand_pos_error_m"}
   assert any(str(out / "report.txt") in line for line in lines)
   assert torch.load(report["student_checkpoint"], weights_only=False)["cwi_iteration"] == 1
+
+
+def test_resume_continues_from_the_checkpoint(tmp_path, oli_dataset, teacher_run) -> None:
+  options = _options(tmp_path, oli_dataset, resume=str(teacher_run.checkpoint))
+  result = run_training(options, log=lambda _: None)
+  saved = torch.load(result.checkpoint, weights_only=False)
+  # The teacher run ended at iteration 0 (one iteration); the resumed one adds one more.
+  assert saved["iter"] == 1 and saved["cwi_iteration"] == 2
+  assert result.checkpoint.name == "model_1.pt"

@@ -156,6 +156,9 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
     runner = CwiRunner(wrapped, train_cfg, str(run_dir), options.device)
     if options.resume is not None:
       runner.load(options.resume, map_location=options.device)
+      # rsl_rl stores the index of the last finished iteration and would start learn() there
+      # again (repeating its number and its checkpoint name); continue with the next one.
+      runner.current_learning_iteration += 1
       log(f"[cwi] resumed from {options.resume} at iteration {runner.current_learning_iteration}")
     elif options.stage == "student" and options.init_critic_from_teacher and options.teacher:
       _init_critic_from(runner, Path(options.teacher), log)
