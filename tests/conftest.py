@@ -41,3 +41,20 @@ def oli_dataset(tmp_path_factory: pytest.TempPathFactory):
 def g1_dataset(tmp_path_factory: pytest.TempPathFactory):
   """The synthetic G1 dataset (about 30 s to build)."""
   return ensure_synthetic_dataset("g1", tmp_path_factory.mktemp("synthetic") / "g1")
+
+
+@pytest.fixture(scope="session")
+def oli_teacher_run(tmp_path_factory: pytest.TempPathFactory, oli_dataset):
+  """One `cwi train teacher` iteration on the synthetic Oli dataset (4 envs, CPU): a real run
+  folder and checkpoint for the tests that consume one."""
+  from cwi.learning.train import TrainOptions, run_training
+
+  options = TrainOptions(
+    num_envs=4,
+    max_iterations=1,
+    num_steps_per_env=4,
+    dataset=str(oli_dataset),
+    log_root=str(tmp_path_factory.mktemp("teacher") / "logs"),
+    save_interval=1,
+  )
+  return run_training(options, log=lambda _: None)

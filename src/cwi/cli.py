@@ -17,6 +17,7 @@ warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=Fu
 
 from cwi.demo import DemoOptions  # noqa: E402
 from cwi.env.play import PlayOptions  # noqa: E402
+from cwi.evaluation.protocol import EvalOptions  # noqa: E402
 from cwi.learning.train import TrainOptions  # noqa: E402
 from cwi.robots import get_robot, robot_names  # noqa: E402
 from cwi.robots.spec import RobotSpec  # noqa: E402
@@ -419,6 +420,20 @@ class Train:
 
 
 @dataclass
+class Eval:
+  """Score a checkpoint with the paper's metrics under one fixed protocol (held-out M_u clips,
+  uniform goals, no randomisation, fixed seeds); writes a metrics JSON and prints a table."""
+
+  options: Annotated[EvalOptions, tyro.conf.OmitArgPrefixes]
+
+  def run(self) -> int:
+    from cwi.evaluation.protocol import run_eval
+
+    run_eval(self.options)
+    return 0
+
+
+@dataclass
 class Demo:
   """The whole pipeline with no data, in minutes on a CPU: synthetic dataset, a few teacher and
   student iterations, the student evaluated, a report (prints where everything was written)."""
@@ -440,6 +455,7 @@ COMMANDS: dict[str, type] = {
   "dataset": Dataset,
   "play": Play,
   "train": Train,
+  "eval": Eval,
   "demo": Demo,
 }
 

@@ -17,15 +17,6 @@ import torch
 
 from cwi.files import write_file_atomic, write_json
 
-EVAL_METRICS = (
-  "lin_vel_error",
-  "yaw_rate_error",
-  "height_error_m",
-  "upper_pos_error_m",
-  "hand_pos_error_m",
-  "hand_rot_error_rad",
-)
-
 
 @dataclass
 class DemoOptions:
@@ -35,14 +26,15 @@ class DemoOptions:
   num_envs: int = 64
   teacher_iterations: int = 20
   student_iterations: int = 20
-  eval_steps: int = 250
-  """Policy steps of the evaluation (50 per second of sim time)."""
+  eval_episodes: int = 32
+  eval_episode_s: float = 5.0
   device: str = "cpu"
   seed: int = 0
 
 
 def run_demo(options: DemoOptions, log: Callable[[str], None] = print) -> dict:
   from cwi.env.data import ensure_synthetic_dataset
+  from cwi.evaluation.protocol import EvalOptions, run_eval
   from cwi.learning.train import TrainOptions, describe, run_training
 
   out = Path(options.out).resolve()
@@ -80,9 +72,18 @@ def run_demo(options: DemoOptions, log: Callable[[str], None] = print) -> dict:
     log=log,
   )
   log(describe(student))
-  log(f"[demo 4/4] evaluating the student for {options.eval_steps} steps")
-  metrics = evaluate_checkpoint(
-    options.robot, "student", str(dataset), student.checkpoint, options, options.eval_steps
+  log(f"[demo 4/4] evaluating the student: {options.eval_episodes} episodes (cwi eval)")
+  evaluation = run_eval(
+    EvalOptions(
+      checkpoint=str(student.checkpoint),
+      episodes=options.eval_episodes,
+      episode_s=options.eval_episode_s,
+      seed=options.seed,
+      dataset=str(dataset),
+      device=options.device,
+      out=str(out / "student_eval.json"),
+    ),
+    log=log,
   )
   report = {
     "robot": options.robot,
@@ -90,7 +91,7 @@ def run_demo(options: DemoOptions, log: Callable[[str], None] = print) -> dict:
     "dataset": str(dataset),
     "teacher_checkpoint": str(teacher.checkpoint),
     "student_checkpoint": str(student.checkpoint),
-    "evaluation": metrics,
+    "evaluation": evaluation,
     "seconds": round(time.time() - started, 1),
   }
   write_json(out / "report.json", report)
@@ -101,68 +102,12 @@ def run_demo(options: DemoOptions, log: Callable[[str], None] = print) -> dict:
   return report
 
 
-def evaluate_checkpoint(
-  robot: str, variant: str, dataset: str, checkpoint: Path, options: DemoOptions, steps: int
-) -> dict:
-  """Run a checkpoint's policy (its mean action) on fresh episodes without randomisation and
-  average the env's per-step metrics over the envs that are running; count the failures."""
-  from mjlab.rl import RslRlVecEnvWrapper
-  from mjlab.tasks.registry import load_rl_cfg
-
-  from cwi.env.cfg import ACTOR_GROUP, make_env_cfg
-  from cwi.env.grouped import CwiRlEnv
-  from cwi.env.randomization import RandomizationCfg
-  from cwi.env.tasks import task_id
-  from cwi.learning.build import load_actor
-
-  cfg = make_env_cfg(
-    robot, variant, dataset, options.num_envs, randomization=RandomizationCfg(enabled=False)
-  )
-  cfg.seed = options.seed + 1
-  env = RslRlVecEnvWrapper(CwiRlEnv(cfg, device=options.device))
-  try:
-    base = env.unwrapped
-    policy = load_actor(
-      checkpoint,
-      env.get_observations(),
-      (ACTOR_GROUP[variant],),
-      env.num_actions,
-      options.device,
-      fallback_cfg=asdict(load_rl_cfg(task_id(robot, variant)).actor),
-    )
-    names = base.metrics_manager.active_terms
-    sums = torch.zeros(len(names), device=base.device)
-    failures, time_outs = 0, 0
-    obs = env.get_observations()
-    with torch.inference_mode():
-      for _ in range(steps):
-        obs, _, _, _ = env.step(policy(obs))
-        # The manager's values of this step (computed before the auto-reset).
-        sums += base.metrics_manager._step_values.mean(dim=0)
-        failures += int(base.termination_manager.terminated.sum())
-        time_outs += int(base.termination_manager.time_outs.sum())
-  finally:
-    env.close()
-  means = {n: float(v) / steps for n, v in zip(names, sums.tolist(), strict=True)}
-  seconds = steps * base.step_dt * options.num_envs
-  return {
-    "env_seconds": round(seconds, 1),
-    "failures_per_minute": round(failures / seconds * 60.0, 2),
-    "metrics": {n: round(means[n], 4) for n in EVAL_METRICS if n in means},
-  }
-
-
 def format_report(report: dict) -> str:
-  ev = report["evaluation"]
-  lines = [
-    f"CWI demo ({report['robot']}, {report['seconds']} s)",
-    f"  teacher  {report['teacher_checkpoint']}",
-    f"  student  {report['student_checkpoint']}",
-    f"  student on {ev['env_seconds']} s of fresh episodes: "
-    f"{ev['failures_per_minute']} failures per minute",
-  ]
-  units = {"_m": "m", "_rad": "rad", "lin_vel": "m/s", "yaw_rate": "rad/s"}
-  for name, value in ev["metrics"].items():
-    unit = next((u for k, u in units.items() if k in name), "")
-    lines.append(f"    {name:<20} {value:8.4f} {unit}")
-  return "\n".join(lines) + "\n"
+  from cwi.evaluation.protocol import format_table
+
+  return (
+    f"CWI demo ({report['robot']}, {report['seconds']} s)\n"
+    f"  teacher  {report['teacher_checkpoint']}\n"
+    f"  student  {report['student_checkpoint']}\n"
+    f"{format_table(report['evaluation'])}\n"
+  )

@@ -26,9 +26,8 @@ def _options(tmp_path, dataset, **kw) -> TrainOptions:
 
 
 @pytest.fixture(scope="module")
-def teacher_run(tmp_path_factory, oli_dataset):
-  tmp = tmp_path_factory.mktemp("teacher")
-  return run_training(_options(tmp, oli_dataset), log=lambda _: None)
+def teacher_run(oli_teacher_run):
+  return oli_teacher_run
 
 
 def test_teacher_iteration_writes_a_complete_run(teacher_run) -> None:
@@ -75,14 +74,16 @@ def test_demo_runs_every_stage_and_writes_its_report(tmp_path, oli_dataset, monk
     num_envs=2,
     teacher_iterations=1,
     student_iterations=1,
-    eval_steps=5,
+    eval_episodes=2,
+    eval_episode_s=0.2,
   )
   lines: list[str] = []
   report = run_demo(options, log=lines.append)
   out = tmp_path / "demo"
   assert json.loads((out / "report.json").read_text()) == report
-  assert "student on" in (out / "report.txt").read_text()
-  assert set(report["evaluation"]["metrics"]) >= {"lin_vel_error", "hand_pos_error_m"}
+  assert "p_err_mm" in (out / "report.txt").read_text()
+  assert set(report["evaluation"]["metrics"]) >= {"SR", "p_err_mm", "v_err", "p_ee_mm"}
+  assert (out / "student_eval.json").is_file()
   assert any(str(out / "report.txt") in line for line in lines)
   assert torch.load(report["student_checkpoint"], weights_only=False)["cwi_iteration"] == 1
 

@@ -78,6 +78,27 @@ def hand_keypoints_b(robot: Entity, site_ids: list[int], offsets: torch.Tensor) 
   return torch.einsum("nij,nhpj->nhpi", base_rot_t, rel)
 
 
+def hand_frames_b(robot: Entity, site_ids: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
+  """(N, 2, 3) origins and (N, 2, 3, 3) orientations of the hand sites in the base frame."""
+  base_rot_t = matrix_from_quat(robot.data.root_link_quat_w).transpose(-1, -2)
+  rel = robot.data.site_pos_w[:, site_ids] - robot.data.root_link_pos_w[:, None]
+  pos = torch.einsum("nij,nhj->nhi", base_rot_t, rel)
+  rot = base_rot_t[:, None] @ matrix_from_quat(robot.data.site_quat_w[:, site_ids])
+  return pos, rot
+
+
+def hand_frames_from_keypoints(
+  points: torch.Tensor, offsets: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+  """The hand frames (origin (..., 2, 3), orientation (..., 2, 3, 3)) a reference's keypoint
+  triples (..., 2, 3, 3) encode, given the triples' offsets in the site frame (2, 3, 3): points =
+  origin + R offsets, solved exactly by Kabsch (M_u stores keypoints, not frames)."""
+  offsets = offsets.expand_as(points)
+  rot = kabsch_rotation(offsets, points)
+  origin = points.mean(dim=-2) - (rot @ offsets.mean(dim=-2)[..., None])[..., 0]
+  return origin, rot
+
+
 def rotation_angle(rot: torch.Tensor) -> torch.Tensor:
   """(...,) the angle (rad) of rotations (..., 3, 3)."""
   trace = rot.diagonal(dim1=-2, dim2=-1).sum(-1)

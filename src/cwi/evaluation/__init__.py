@@ -1,0 +1,1 @@
+"""Evaluation of trained policies: the fixed protocol (`protocol`) and its metrics (`metrics`)."""

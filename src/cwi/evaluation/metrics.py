@@ -1,0 +1,353 @@
+"""The paper's evaluation metrics (Sec. IV), as pure functions of one evaluation rollout.
+
+Inputs are per-step arrays for E envs over T steps (numpy, or torch tensors, which are copied to
+numpy); every metric returns a Python float. `alive` (T, E) bool marks the steps at which an env's
+episode is running; only those steps are scored. A metric with nothing to score returns NaN, and
+non-finite values of its per-step quantity are ignored (so one NaN sample does not void a run).
+
+Summary keys (`summarize`), lower is better except SR:
+  SR (%), p_err_mm, R_err_rad (all upper key bodies), p_ee_mm, R_ee_rad (the two hands), v_err
+  (m/s), omega_err (rad/s), h_err_mm, q_ddot_p95 (rad/s^2), d_dtw (rad).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+DEFAULT_SR_THRESHOLD = 0.5
+"""m: an episode fails once its mean key-body distance reaches this (paper: 0.5 m)."""
+DEFAULT_DTW_WINDOW = 100
+"""frames: d_dtw compares 2 s windows of the 50 Hz lower-body trajectory."""
+DEFAULT_DTW_PSI = 10
+"""frames: the psi-DTW relaxation (0.2 s at 50 Hz) at each end of each window."""
+_DTW_BATCH = 32
+"""Reference windows per DP sweep in `lower_body_dtw` (bounds memory: 32 x (psi+1) x 101^2)."""
+
+
+def _np(x: Any) -> np.ndarray:
+  """A numpy array of `x` (torch tensors are detached and moved to the CPU first)."""
+  if hasattr(x, "detach"):
+    x = x.detach().cpu().numpy()
+  return np.asarray(x)
+
+
+def _masked_mean(values: np.ndarray, alive: np.ndarray) -> float:
+  """Mean of `values` (T, E, ...) over the alive steps and all trailing entries; NaN if none."""
+  picked = np.asarray(values, dtype=np.float64)[_np(alive).astype(bool)]
+  picked = picked[np.isfinite(picked)]
+  return float(picked.mean()) if picked.size else math.nan
+
+
+def _episodes(alive: np.ndarray, episode_id: np.ndarray) -> list[tuple[int, np.ndarray]]:
+  """(env, time indices in order) of every episode: the alive steps of one (env, id) pair."""
+  alive = _np(alive).astype(bool)
+  episode_id = _np(episode_id)
+  out: list[tuple[int, np.ndarray]] = []
+  for env in range(alive.shape[1]):
+    steps = np.flatnonzero(alive[:, env])
+    ids = episode_id[steps, env]
+    for eid in np.unique(ids):
+      out.append((env, steps[ids == eid]))
+  return out
+
+
+def mean_key_body_error(body_pos: Any, ref_body_pos: Any) -> np.ndarray:
+  """(T, E) m: per step, the mean over the K bodies of the Euclidean distance to the reference."""
+  return np.linalg.norm(_np(body_pos) - _np(ref_body_pos), axis=-1).mean(axis=-1)
+
+
+def success_rate(
+  episode_id: Any,
+  alive: Any,
+  fell: Any,
+  mean_key_error: Any,
+  threshold: float = DEFAULT_SR_THRESHOLD,
+) -> float:
+  """SR (%): 100 x the fraction of episodes that succeed.
+
+  An episode is one (env, episode_id) pair over the steps where `alive` is True. It succeeds iff
+  `fell` is False at all of its steps and `mean_key_error` (T, E) (m, see `mean_key_body_error`)
+  is finite and strictly below `threshold` at all of them. Every episode with at least one alive
+  step counts: episodes that ended (fall or time-out) and episodes cut by the end of the horizon,
+  the latter succeeding if they satisfied the criterion up to the last recorded step. The fall
+  flag of step t belongs to `episode_id[t]`; a fall flagged at a non-alive step is still charged
+  to that episode if it has alive steps. NaN if there is no episode.
+  """
+  fell = _np(fell).astype(bool)
+  err = _np(mean_key_error).astype(np.float64)
+  episode_id = _np(episode_id)
+  episodes = _episodes(alive, episode_id)
+  if not episodes:
+    return math.nan
+  successes = 0
+  for env, steps in episodes:
+    fell_here = fell[:, env] & (episode_id[:, env] == episode_id[steps[0], env])
+    e = err[steps, env]
+    if not fell_here.any() and bool(np.all(np.isfinite(e) & (e < threshold))):
+      successes += 1
+  return 100.0 * successes / len(episodes)
+
+
+def position_error_mm(pos: Any, ref: Any, alive: Any) -> float:
+  """p_err (mm): mean over alive steps and over the bodies of |p - p_ref| (Euclidean, x 1000).
+
+  pos, ref (T, E, K, 3) in m. With the key bodies this is the comparison study's p_err; with the
+  hands (K = 2) the ablation's p_ee.
+  """
+  return 1000.0 * _masked_mean(np.linalg.norm(_np(pos) - _np(ref), axis=-1), alive)
+
+
+def rotation_angle(rot: Any, ref: Any) -> np.ndarray:
+  """Geodesic angle (rad) arccos(clip((tr(R_ref^T R) - 1) / 2, -1, 1)) over (..., 3, 3)."""
+  trace = np.einsum("...ij,...ij->...", _np(ref).astype(np.float64), _np(rot).astype(np.float64))
+  return np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0))
+
+
+def rotation_error_rad(rot: Any, ref: Any, alive: Any) -> float:
+  """R_err (rad): mean over alive steps and bodies of the geodesic angle between R and R_ref.
+
+  rot, ref (T, E, K, 3, 3); the angle is arccos(clip((tr(R_ref^T R) - 1) / 2, -1, 1)).
+  """
+  return _masked_mean(rotation_angle(rot, ref), alive)
+
+
+def velocity_error(lin_vel_xy: Any, cmd_lin_vel_xy: Any, alive: Any) -> float:
+  """v_err (m/s): mean over alive steps of |v_xy - v_xy_cmd| (planar Euclidean), (T, E, 2)."""
+  return _masked_mean(np.linalg.norm(_np(lin_vel_xy) - _np(cmd_lin_vel_xy), axis=-1), alive)
+
+
+def yaw_rate_error(yaw_rate: Any, cmd_yaw_rate: Any, alive: Any) -> float:
+  """omega_err (rad/s): mean over alive steps of |omega_z - omega_z_cmd|, (T, E)."""
+  return _masked_mean(np.abs(_np(yaw_rate) - _np(cmd_yaw_rate)), alive)
+
+
+def height_error_mm(height: Any, cmd_height: Any, alive: Any) -> float:
+  """h_err (mm): mean over alive steps of |h - h_cmd| x 1000, (T, E) in m."""
+  return 1000.0 * _masked_mean(np.abs(_np(height) - _np(cmd_height)), alive)
+
+
+def joint_acceleration_p95(
+  joint_pos: Any,
+  alive: Any,
+  dt: float,
+  episode_id: Any | None = None,
+  percentile: float = 95.0,
+) -> float:
+  """q_ddot_p95 (rad/s^2): the `percentile` (95) of |q[t+1] - 2 q[t] + q[t-1]| / dt^2.
+
+  Taken over all DoFs of `joint_pos` (T, E, J) and all triples (t-1, t, t+1) that lie within one
+  episode: alive at all three steps and, when `episode_id` is given, the same id at all three.
+  numpy's default (linear) percentile interpolation; non-finite samples are dropped.
+  """
+  q = _np(joint_pos).astype(np.float64)
+  alive = _np(alive).astype(bool)
+  valid = alive[:-2] & alive[1:-1] & alive[2:]
+  if episode_id is not None:
+    ids = _np(episode_id)
+    valid &= (ids[:-2] == ids[1:-1]) & (ids[1:-1] == ids[2:])
+  acc = np.abs(q[2:] - 2.0 * q[1:-1] + q[:-2]) / (dt * dt)
+  picked = acc[valid]
+  picked = picked[np.isfinite(picked)]
+  return float(np.percentile(picked, percentile)) if picked.size else math.nan
+
+
+def _psi_dtw_many(a: np.ndarray, bs: np.ndarray, psi: int) -> np.ndarray:
+  """`dtw_distance(a, b, psi)` for every b in bs (B, m, D), sharing one anti-diagonal sweep.
+
+  Diagonal k holds cells (i, k - i); cur[b, p, i + 1] is the least weighted cost of a path from a
+  start cell of index sum p ((p, 0) or (0, p)) to (i, k - i). Padding slot 0 and cells off the
+  grid are +inf, so every step is three shifted slices.
+  """
+  n, d = a.shape
+  nb, m, _ = bs.shape
+  psi = min(psi, max(n, m) - 1)
+  starts = psi + 1
+  cost = np.linalg.norm(a[None, :, None, :] - bs[:, None, :, :], axis=-1) / math.sqrt(d)
+  rows = np.arange(n)
+  cols = np.arange(n + m - 1)[:, None] - rows[None, :]  # (diagonal k, i) -> j
+  on_grid = (cols >= 0) & (cols < m)
+  diag_cost = np.where(on_grid, cost[:, rows[None, :], np.clip(cols, 0, m - 1)], np.inf)
+  best = np.full(nb, np.inf)
+  prev2 = np.full((nb, starts, n + 1), np.inf)
+  prev1 = prev2.copy()
+  for k in range(n + m - 1):
+    on = on_grid[k]
+    c = diag_cost[:, None, k]
+    cur = np.full((nb, starts, n + 1), np.inf)
+    step = np.minimum(prev2[..., :-1] + 2.0 * c, prev1[..., :-1] + c)
+    cur[..., 1:] = np.minimum(step, prev1[..., 1:] + c)
+    if k <= psi:
+      for i in {0, k} & set(rows[on].tolist()):  # start cells (0, k) and (k, 0)
+        cur[:, k, i + 1] = 2.0 * c[:, 0, i]
+    skip = n + m - 2 - k  # end cells (n-1-skip, m-1) and (n-1, m-1-skip) lie on this diagonal
+    if skip <= psi:
+      ends = [i for i in {n - 1 - skip, n - 1} if i >= 0 and on[i]]
+      # W = (i1 - i0) + (j1 - j0) + 2 = k - p + 2; paths with W < 1 cannot exist (cost +inf).
+      weight = np.maximum(k - np.arange(starts) + 2.0, 1.0)[None, :, None]
+      ratio = cur[:, :, [i + 1 for i in ends]] / weight
+      best = np.minimum(best, ratio.reshape(nb, -1).min(axis=1))
+    prev2, prev1 = prev1, cur
+  return best
+
+
+def dtw_distance(a: Any, b: Any, psi: int = 0) -> float:
+  """Relaxed, endpoint-free psi-DTW distance (Silva et al. 2016) between a (n, D) and b (m, D).
+
+  Local cost c(i, j) = |a_i - b_j| / sqrt(D) (Euclidean over the D joints, normalised so that an
+  offset of x rad on every joint costs x). A warping path is a monotone chain of cells with
+  steps (1, 1), (1, 0), (0, 1); it starts at (s, 0) or (0, s) with s <= psi and ends at
+  (n-1-e, m-1) or (n-1, m-1-e) with e <= psi: up to psi frames at the start and at the end of
+  either series are skipped at no cost. Its cost uses the symmetric step weights (Sakoe-Chiba
+  "symmetric2"): 2 c for the first cell and for each diagonal step, c for each horizontal or
+  vertical step; the weights of a path from (i0, j0) to (i1, j1) sum to
+  W = (i1 - i0) + (j1 - j0) + 2, i.e. n' + m' of the matched sub-series, whatever the path.
+
+  Distance = min over admissible (start, end) of [least weighted cost between them] / W: the
+  weighted average local cost along the best path, so series of different lengths (and different
+  skips) compare on one scale; a constant offset x gives x, identical series give 0. Because W
+  depends only on the endpoints, the DP is exact (one batch per start index sum). NaN inputs give
+  NaN. psi is clipped to each series' length minus one.
+  """
+  a = _np(a).astype(np.float64)
+  b = _np(b).astype(np.float64)
+  if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1] or not len(a) or not len(b):
+    raise ValueError(f"dtw_distance needs (n, D) and (m, D) arrays, got {a.shape} and {b.shape}")
+  if psi < 0:
+    raise ValueError(f"psi must be >= 0, got {psi}")
+  return float(_psi_dtw_many(a, b[None], psi)[0])
+
+
+def _clip_windows(clips: Sequence[Any], window: int, stride: int) -> list[np.ndarray]:
+  """Reference windows grouped by length: each (B, L, D). A clip of at least `window` frames
+  gives its sub-windows of `window` frames starting every `stride` frames (and the last one,
+  ending at the clip's end); a shorter clip is used whole."""
+  by_len: dict[int, list[np.ndarray]] = {}
+  for clip in clips:
+    c = _np(clip).astype(np.float64)
+    if c.ndim != 2 or not len(c):
+      raise ValueError(f"reference clips must be (L, D) arrays, got {c.shape}")
+    if len(c) <= window:
+      by_len.setdefault(len(c), []).append(c)
+      continue
+    offsets = sorted({*range(0, len(c) - window + 1, stride), len(c) - window})
+    by_len.setdefault(window, []).extend(c[o : o + window] for o in offsets)
+  return [np.stack(v) for v in by_len.values()]
+
+
+def lower_body_dtw(
+  lower_joint_pos: Any,
+  alive: Any,
+  episode_id: Any,
+  reference_clips: Sequence[Any],
+  window: int = DEFAULT_DTW_WINDOW,
+  psi: int = DEFAULT_DTW_PSI,
+  clip_stride: int | None = None,
+) -> float:
+  """d_dtw (rad): the lower-body style distance to the curated reference clips.
+
+  For each episode (one (env, episode_id) over its alive steps, in time order), the lower-body
+  joint trajectory `lower_joint_pos` (T, E, 12) is cut into consecutive non-overlapping windows
+  of `window` frames (default 100 = 2 s at 50 Hz). A trailing remainder is dropped, so episodes
+  shorter than a window do not count; windows with non-finite frames are skipped. A window's
+  distance is the minimum of `dtw_distance(window, r, psi)` (default psi 10 frames) over the
+  reference windows r: every sub-window of `window` frames of each clip, starting every
+  `clip_stride` frames (default max(psi, 1)), plus the one ending at the clip's end; a clip
+  shorter than `window` is used whole. With clip_stride <= psi, a window that is an exact slice
+  of a clip scores 0 (its offset to the nearest sub-window start is below psi and is skipped by
+  the relaxation). The caller passes the clips of the matching kind (walk clips for walking
+  goals, squat clips for height goals). Result: the mean over an episode's windows, then the
+  mean over episodes; NaN when no episode has a full window.
+  """
+  if window < 1 or psi < 0:
+    raise ValueError(f"need window >= 1 and psi >= 0, got {window} and {psi}")
+  if not len(reference_clips):
+    raise ValueError("lower_body_dtw needs at least one reference clip")
+  q = _np(lower_joint_pos).astype(np.float64)
+  stride = clip_stride if clip_stride is not None else max(psi, 1)
+  refs = _clip_windows(reference_clips, window, stride)
+  per_episode: list[float] = []
+  for env, steps in _episodes(alive, episode_id):
+    traj = q[steps, env]
+    scores = []
+    for start in range(0, len(traj) - window + 1, window):
+      seg = traj[start : start + window]
+      if not np.isfinite(seg).all():
+        continue
+      best = math.inf
+      for r in refs:
+        for chunk in range(0, len(r), _DTW_BATCH):
+          dist = _psi_dtw_many(seg, r[chunk : chunk + _DTW_BATCH], psi)
+          best = float(np.fmin(best, np.nanmin(dist, initial=math.inf)))
+      if math.isfinite(best):
+        scores.append(best)
+    if scores:
+      per_episode.append(float(np.mean(scores)))
+  return float(np.mean(per_episode)) if per_episode else math.nan
+
+
+def summarize(
+  *,
+  alive: Any,
+  episode_id: Any | None = None,
+  fell: Any | None = None,
+  body_pos: Any | None = None,
+  ref_body_pos: Any | None = None,
+  body_rot: Any | None = None,
+  ref_body_rot: Any | None = None,
+  hand_pos: Any | None = None,
+  ref_hand_pos: Any | None = None,
+  hand_rot: Any | None = None,
+  ref_hand_rot: Any | None = None,
+  lin_vel_xy: Any | None = None,
+  cmd_lin_vel_xy: Any | None = None,
+  yaw_rate: Any | None = None,
+  cmd_yaw_rate: Any | None = None,
+  height: Any | None = None,
+  cmd_height: Any | None = None,
+  joint_pos: Any | None = None,
+  dt: float | None = None,
+  lower_joint_pos: Any | None = None,
+  reference_clips: Sequence[Any] | None = None,
+  sr_threshold: float = DEFAULT_SR_THRESHOLD,
+  dtw_window: int = DEFAULT_DTW_WINDOW,
+  dtw_psi: int = DEFAULT_DTW_PSI,
+) -> dict[str, float]:
+  """Every metric whose inputs are all given (keyword arguments named as in the rollout record).
+
+  SR: episode_id, fell, body_pos, ref_body_pos (the per-step mean key-body error); p_err_mm /
+  R_err_rad: body_pos / body_rot and references; p_ee_mm / R_ee_rad: the hands; v_err, omega_err,
+  h_err_mm: the base quantities and commands; q_ddot_p95: joint_pos and dt (episode_id used when
+  given); d_dtw: lower_joint_pos, episode_id and reference_clips.
+  """
+  out: dict[str, float] = {}
+  if (
+    episode_id is not None
+    and fell is not None
+    and body_pos is not None
+    and ref_body_pos is not None
+  ):
+    err = mean_key_body_error(body_pos, ref_body_pos)
+    out["SR"] = success_rate(episode_id, alive, fell, err, sr_threshold)
+  pairs = {
+    "p_err_mm": (position_error_mm, body_pos, ref_body_pos),
+    "R_err_rad": (rotation_error_rad, body_rot, ref_body_rot),
+    "p_ee_mm": (position_error_mm, hand_pos, ref_hand_pos),
+    "R_ee_rad": (rotation_error_rad, hand_rot, ref_hand_rot),
+    "v_err": (velocity_error, lin_vel_xy, cmd_lin_vel_xy),
+    "omega_err": (yaw_rate_error, yaw_rate, cmd_yaw_rate),
+    "h_err_mm": (height_error_mm, height, cmd_height),
+  }
+  for key, (fn, value, ref) in pairs.items():
+    if value is not None and ref is not None:
+      out[key] = fn(value, ref, alive)
+  if joint_pos is not None and dt is not None:
+    out["q_ddot_p95"] = joint_acceleration_p95(joint_pos, alive, dt, episode_id)
+  if lower_joint_pos is not None and episode_id is not None and reference_clips:
+    out["d_dtw"] = lower_body_dtw(
+      lower_joint_pos, alive, episode_id, reference_clips, dtw_window, dtw_psi
+    )
+  return out

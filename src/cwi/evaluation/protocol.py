@@ -1,0 +1,263 @@
+"""`cwi eval`: one protocol for every method (paper Sec. IV).
+
+N episodes, one per env, of at most `episode_s` seconds: upper-body references from M_u's held-out
+split (`eval`, 15 % of the clips), one locomotion goal per episode drawn uniformly in the robot's
+command box (with the task's share of zero-velocity goals), no domain randomisation, fixed seeds.
+The policy acts with its mean action. Every step of every running episode is recorded and scored
+by `cwi.evaluation.metrics`; the JSON carries the protocol and the checkpoint's provenance.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cwi.files import write_json
+
+PROTOCOL_VERSION = 1
+
+
+@dataclass
+class EvalOptions:
+  checkpoint: str
+  task: str | None = None
+  """The task the checkpoint was trained on; read from its run's summary.json when not given."""
+  episodes: int = 64
+  episode_s: float = 10.0
+  seed: int = 0
+  dataset: str = ""
+  device: str = "cpu"
+  out: str | None = None
+  """Metrics JSON path; default `<checkpoint>.eval.json` next to the checkpoint."""
+
+
+def task_of_checkpoint(checkpoint: Path) -> str:
+  """The task a `cwi train` checkpoint belongs to (its run's summary.json or params)."""
+  for meta in (checkpoint.parent / "summary.json",):
+    if meta.is_file():
+      return json.loads(meta.read_text())["task"]
+  raise ValueError(
+    f"{checkpoint}: no summary.json next to it to say which task it was trained on; "
+    "pass --task (e.g. Cwi-Student-Oli)"
+  )
+
+
+def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
+  from mjlab.rl import RslRlVecEnvWrapper
+  from mjlab.tasks.registry import load_rl_cfg
+
+  from cwi.env.cfg import ACTOR_GROUP, make_env_cfg
+  from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND
+  from cwi.env.data import library_paths
+  from cwi.env.grouped import CwiRlEnv
+  from cwi.env.randomization import RandomizationCfg
+  from cwi.env.tasks import parse_task_id
+  from cwi.evaluation import metrics
+  from cwi.learning.build import load_actor
+
+  checkpoint = Path(options.checkpoint)
+  if not checkpoint.is_file():
+    raise FileNotFoundError(f"checkpoint {checkpoint} does not exist")
+  if options.episodes < 1 or options.episode_s <= 0:
+    raise ValueError("--episodes must be at least 1 and --episode-s positive")
+  task = options.task or task_of_checkpoint(checkpoint)
+  robot, variant = parse_task_id(task)
+  torch.manual_seed(options.seed)
+  cfg = make_env_cfg(
+    robot,
+    variant,
+    options.dataset,
+    options.episodes,
+    randomization=RandomizationCfg(enabled=False),
+  )
+  cfg.seed = options.seed
+  cfg.episode_length_s = options.episode_s
+  cfg.commands[UPPER_COMMAND].split = "eval"
+  # One goal per episode, so each episode is scored against one curated clip kind.
+  cfg.commands[LOCO_COMMAND].resampling_time_range = (1.0e9, 1.0e9)
+  env = RslRlVecEnvWrapper(CwiRlEnv(cfg, device=options.device))
+  try:
+    base = env.unwrapped
+    policy = load_actor(
+      checkpoint,
+      env.get_observations(),
+      (ACTOR_GROUP[variant],),
+      env.num_actions,
+      options.device,
+      fallback_cfg=asdict(load_rl_cfg(task).actor),
+    )
+    steps = round(options.episode_s / base.step_dt)
+    log(f"[eval] {task}: {options.episodes} episodes x {options.episode_s} s on {options.device}")
+    record = rollout(env, policy, steps)
+    zero_velocity = base.command_manager.get_term(LOCO_COMMAND).zero_velocity.cpu().numpy()
+    dataset = base.command_manager.get_term(UPPER_COMMAND).dataset
+  finally:
+    env.close()
+  clips = reference_clips(library_paths(dataset))
+  scores = metrics.summarize(**record, dt=base.step_dt)
+  scores["d_dtw"] = dtw_by_kind(record, zero_velocity, clips)
+  result = {
+    "task": task,
+    "metrics": scores,
+    "protocol": {
+      "version": PROTOCOL_VERSION,
+      "episodes": options.episodes,
+      "episode_s": options.episode_s,
+      "seed": options.seed,
+      "upper_reference_split": "eval",
+      "goals": "uniform in the command box, one per episode, task's zero-velocity share",
+      "randomization": False,
+      "policy": "mean action",
+      "dataset": str(dataset),
+    },
+    "checkpoint": provenance(checkpoint),
+  }
+  out = Path(options.out) if options.out else checkpoint.with_suffix(".eval.json")
+  write_json(out, result)
+  log(format_table(result))
+  log(f"written: {out}")
+  return result
+
+
+def rollout(env, policy, steps: int) -> dict[str, np.ndarray]:
+  """Run every env for one episode of at most `steps` steps; record what the metrics read. An
+  env whose episode ended is masked out (`alive` False) for the rest of the horizon."""
+  from cwi.env import mdp
+  from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND
+
+  base = env.unwrapped
+  robot = base.scene["robot"]
+  upper = base.command_manager.get_term(UPPER_COMMAND)
+  spec_ids = _ids(base)
+  alive = torch.ones(base.num_envs, dtype=torch.bool, device=base.device)
+  rows: dict[str, list[torch.Tensor]] = {}
+
+  def put(name: str, value: torch.Tensor) -> None:
+    rows.setdefault(name, []).append(value.detach().float().cpu())
+
+  obs = env.get_observations()
+  with torch.inference_mode():
+    for _ in range(steps):
+      # State at the start of the step, against the reference of this step.
+      pos, rot = mdp.links_b(robot, spec_ids["key_bodies"])
+      hand_pos, hand_rot = mdp.hand_frames_b(robot, spec_ids["hand_sites"])
+      ref_hand_pos, ref_hand_rot = mdp.hand_frames_from_keypoints(
+        upper.ref["hand_keypoints"], upper.reference.hand_keypoint_offsets
+      )
+      goal = base.command_manager.get_command(LOCO_COMMAND)
+      put("alive", alive.clone())
+      put("body_pos", pos)
+      put("ref_body_pos", upper.ref["body_pos"])
+      put("body_rot", rot)
+      put("ref_body_rot", upper.ref["body_rot"])
+      put("hand_pos", hand_pos)
+      put("ref_hand_pos", ref_hand_pos)
+      put("hand_rot", hand_rot)
+      put("ref_hand_rot", ref_hand_rot)
+      put("lin_vel_xy", mdp.heading_frame_lin_vel_xy(robot))
+      put("cmd_lin_vel_xy", goal[:, :2])
+      put("yaw_rate", robot.data.root_link_ang_vel_w[:, 2])
+      put("cmd_yaw_rate", goal[:, 2])
+      put("height", mdp.base_height(base, robot))
+      put("cmd_height", goal[:, 3])
+      put("joint_pos", robot.data.joint_pos[:, spec_ids["joints"]])
+      put("lower_joint_pos", robot.data.joint_pos[:, spec_ids["lower_joints"]])
+      obs, _, dones, _ = env.step(policy(obs))
+      fell = base.termination_manager.terminated & alive
+      put("fell", fell)
+      alive &= dones == 0
+  record = {k: torch.stack(v).numpy() for k, v in rows.items()}
+  record["alive"] = record["alive"].astype(bool)
+  record["fell"] = record["fell"].astype(bool)
+  record["episode_id"] = np.broadcast_to(np.arange(base.num_envs), record["alive"].shape).copy()
+  return record
+
+
+def _ids(base) -> dict[str, list[int]]:
+  from cwi.robots import get_robot
+  from cwi.robots.spec import UPPER_KEY_ROLES
+
+  robot = base.scene["robot"]
+  spec = get_robot(base.command_manager.get_term("upper").cfg.robot)
+  keys = [spec.upper_key_bodies[r] for r in UPPER_KEY_ROLES]
+  bodies, _ = robot.find_bodies(keys, preserve_order=True)
+  sites, _ = robot.find_sites([f.site for f in spec.hand_frames], preserve_order=True)
+  joints, _ = robot.find_joints(spec.joint_names, preserve_order=True)
+  lower, _ = robot.find_joints(spec.lower_joints, preserve_order=True)
+  return {"key_bodies": bodies, "hand_sites": sites, "joints": joints, "lower_joints": lower}
+
+
+def reference_clips(libraries: dict[str, Path]) -> dict[str, list[np.ndarray]]:
+  """The curated clips' lower joint trajectories (M_l walk / squat), one array per clip."""
+  from cwi.datasets.lower import KINDS, LowerBodyLibrary
+
+  out: dict[str, list[np.ndarray]] = {}
+  for kind in KINDS:
+    lib = LowerBodyLibrary(libraries[kind])
+    out[kind] = [np.asarray(lib.clip(c)["joint_pos"]) for c in range(lib.num_clips)]
+  return out
+
+
+def dtw_by_kind(
+  record: dict[str, np.ndarray], zero_velocity: np.ndarray, clips: dict[str, list[np.ndarray]]
+) -> float | None:
+  """d_dtw over all episodes: walking episodes against the walk clips, zero-velocity (height)
+  episodes against the squat clips; the mean of the two weighted by their episode counts."""
+  from cwi.evaluation import metrics
+
+  total, weight = 0.0, 0
+  for kind, mask in (("walk", ~zero_velocity), ("squat", zero_velocity)):
+    if not mask.any() or not clips.get(kind):
+      continue
+    value = metrics.lower_body_dtw(
+      record["lower_joint_pos"][:, mask],
+      record["alive"][:, mask],
+      record["episode_id"][:, mask],
+      clips[kind],
+    )
+    if value is not None and np.isfinite(value):
+      total += value * int(mask.sum())
+      weight += int(mask.sum())
+  return total / weight if weight else None
+
+
+def provenance(checkpoint: Path) -> dict:
+  digest = hashlib.sha256(checkpoint.read_bytes()).hexdigest()[:16]
+  saved = torch.load(checkpoint, map_location="cpu", weights_only=False)
+  return {
+    "path": str(checkpoint.resolve()),
+    "sha256_16": digest,
+    "iteration": saved.get("iter"),
+    "python": platform.python_version(),
+    "torch": torch.__version__,
+  }
+
+
+METRIC_UNITS = {
+  "SR": "%",
+  "p_err_mm": "mm",
+  "R_err_rad": "rad",
+  "p_ee_mm": "mm",
+  "R_ee_rad": "rad",
+  "v_err": "m/s",
+  "omega_err": "rad/s",
+  "h_err_mm": "mm",
+  "q_ddot_p95": "rad/s^2",
+  "d_dtw": "rad",
+}
+
+
+def format_table(result: dict) -> str:
+  lines = [f"{result['task']}  ({result['checkpoint']['path']})", f"{'metric':<12} {'value':>10}"]
+  for name, unit in METRIC_UNITS.items():
+    value = result["metrics"].get(name)
+    text = "n/a" if value is None else f"{value:10.4g}"
+    lines.append(f"{name:<12} {text:>10} {unit}")
+  return "\n".join(lines)
