@@ -95,3 +95,24 @@ def test_resume_continues_from_the_checkpoint(tmp_path, oli_dataset, teacher_run
   # The teacher run ended at iteration 0 (one iteration); the resumed one adds one more.
   assert saved["iter"] == 1 and saved["cwi_iteration"] == 2
   assert result.checkpoint.name == "model_1.pt"
+
+
+@pytest.mark.parametrize(
+  ("name", "stage"),
+  [
+    ("no-mc", "teacher"),
+    ("single-amp", "teacher"),
+    ("no-amp", "teacher"),
+    ("no-distill", "student"),
+  ],
+)
+def test_each_ablation_trains(tmp_path, oli_dataset, name, stage) -> None:
+  options = _options(tmp_path, oli_dataset, method=name)
+  options.stage = stage
+  result = run_training(options, log=lambda _: None)
+  saved = torch.load(result.checkpoint, weights_only=False)
+  summary = json.loads((result.run_dir / "summary.json").read_text())
+  assert summary["options"]["method"] == name and result.run_dir.name.endswith(name)
+  heads = [v for k, v in saved["critic_state_dict"].items() if k.endswith("weight")][-1].shape[0]
+  assert heads == (1 if name == "no-mc" else 3)
+  assert ("amp_state_dict" in saved) == (name != "no-amp")

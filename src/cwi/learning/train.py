@@ -40,6 +40,9 @@ STUDENT_TASK_VARIANT = {"deploy": "student", "joint": "student_joint"}
 @dataclass
 class TrainOptions:
   stage: Stage = "teacher"
+  method: str = "cwi"
+  """The method of the paper's studies (`cwi.variants.METHODS`): cwi, no-mc, no-distill,
+  single-amp, no-amp; its switches override the options below."""
   robot: str = "oli"
   variant: StudentVariant = "deploy"
   """Student only: deploy (hand keypoints) or joint (plus the 17 upper joint references)."""
@@ -119,6 +122,11 @@ def agent_cfg(options: TrainOptions) -> dict:
 
 
 def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> TrainResult:
+  from cwi.variants import stage_options
+
+  options = stage_options(options.method, options)
+  if options.method != "cwi" and not options.run_name:
+    options.run_name = options.method
   if options.num_envs < 1 or options.max_iterations < 1:
     raise ValueError("num_envs and max_iterations must be at least 1")
   for path, what in ((options.resume, "--resume"), (options.teacher, "--teacher")):

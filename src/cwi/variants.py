@@ -1,0 +1,105 @@
+"""Every method of the paper's studies as data: what `cwi train --method NAME` changes.
+
+The ablations (Tab. II) differ from the full method in one switch each and share everything else
+(observations, reward terms and weights, PD gains). The baselines (HOVER*, FALCON*, HOMIE*) need
+their own training structure and are listed here with what they need, not yet runnable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from cwi.learning.train import TrainOptions
+
+
+@dataclass(frozen=True)
+class Method:
+  name: str
+  description: str
+  teacher: dict[str, Any] = field(default_factory=dict)
+  """TrainOptions overrides of the teacher stage; None for a single-stage method."""
+  student: dict[str, Any] = field(default_factory=dict)
+  """TrainOptions overrides of the student stage."""
+  two_stage: bool = True
+  """False: one policy trained directly on the student interface (no teacher)."""
+  implemented: bool = True
+  missing: str = ""
+  """For a method not implemented yet: what it needs."""
+  locomotion_comparable: bool = True
+  """False for no-distill (the paper marks its locomotion metrics as not comparable)."""
+
+
+METHODS: dict[str, Method] = {
+  m.name: m
+  for m in (
+    Method("cwi", "full CWI: multi-critic PPO, dual AMP, teacher-student distillation"),
+    Method(
+      "no-mc",
+      "w/o MC: one critic on the summed rewards",
+      teacher={"single_critic": True},
+      student={"single_critic": True},
+    ),
+    Method(
+      "no-distill",
+      "w/o distill: one policy trained with RL directly on the student interface",
+      student={"distillation": "rl"},
+      two_stage=False,
+      locomotion_comparable=False,
+    ),
+    Method(
+      "single-amp",
+      "Single AMP: one discriminator over the pooled walk and squat clips",
+      teacher={"amp": "single"},
+      student={"amp": "single"},
+    ),
+    Method(
+      "no-amp",
+      "w/o AMP: no style reward, no discriminators",
+      teacher={"amp": "none"},
+      student={"amp": "none"},
+    ),
+    Method(
+      "no-amass-up",
+      "w/o AMASS-up: upper body trained on randomly sampled joint targets (as HOMIE)",
+      implemented=False,
+      missing="an upper-body command that samples joint targets instead of M_u references",
+    ),
+    Method(
+      "hover",
+      "HOVER*: full-body imitation teacher, DAgger student with command masking",
+      implemented=False,
+      missing="full-body tracking teacher, mode x sparsity masks, DAgger-style distillation",
+    ),
+    Method(
+      "falcon",
+      "FALCON*: two PPO agents (lower / upper body) trained jointly",
+      implemented=False,
+      missing="a dual-agent learner with per-body-part actions and critics",
+    ),
+    Method(
+      "homie",
+      "HOMIE*: RL lower body, PD upper body with curricula and mirror augmentation",
+      implemented=False,
+      missing="upper-body action-ratio curriculum, squat reward, symmetry maps for Oli and G1",
+    ),
+  )
+}
+
+
+def method(name: str) -> Method:
+  if name not in METHODS:
+    raise ValueError(f"unknown method '{name}'; known: {', '.join(METHODS)}")
+  m = METHODS[name]
+  if not m.implemented:
+    raise NotImplementedError(f"method '{name}' is not implemented yet: it needs {m.missing}")
+  return m
+
+
+def stage_options(name: str, options: TrainOptions) -> TrainOptions:
+  """`options` with method `name`'s overrides for its stage applied."""
+  m = method(name)
+  if options.stage == "teacher" and not m.two_stage:
+    raise ValueError(f"method '{name}' has no teacher stage: train it with `cwi train student`")
+  overrides = m.teacher if options.stage == "teacher" else m.student
+  return replace(options, **overrides)

@@ -1,0 +1,40 @@
+"""The methods of the paper's studies as data: each ablation changes only its switch, the
+baselines not built yet say what they need."""
+
+from __future__ import annotations
+
+import pytest
+
+from cwi.learning.train import TrainOptions
+from cwi.variants import METHODS, method, stage_options
+
+
+def test_ablations_change_one_switch_each() -> None:
+  base = TrainOptions()
+  changed = {
+    name: {
+      k
+      for k, v in vars(stage_options(name, TrainOptions(stage="student", teacher="t.pt"))).items()
+      if v != vars(TrainOptions(stage="student", teacher="t.pt"))[k]
+    }
+    for name in ("cwi", "no-mc", "no-distill", "single-amp", "no-amp")
+  }
+  assert changed == {
+    "cwi": set(),
+    "no-mc": {"single_critic"},
+    "no-distill": {"distillation"},
+    "single-amp": {"amp"},
+    "no-amp": {"amp"},
+  }
+  assert stage_options("no-amp", base).amp == "none"
+  assert not METHODS["no-distill"].locomotion_comparable
+
+
+def test_single_stage_and_missing_methods_are_refused_by_name() -> None:
+  with pytest.raises(ValueError, match="no teacher stage"):
+    stage_options("no-distill", TrainOptions(stage="teacher"))
+  for name in ("hover", "falcon", "homie", "no-amass-up"):
+    with pytest.raises(NotImplementedError, match=name):
+      method(name)
+  with pytest.raises(ValueError, match="known: cwi"):
+    method("cwii")
