@@ -434,6 +434,39 @@ class Eval:
 
 
 @dataclass
+class Compare:
+  """Compare methods' `cwi eval` results (metrics JSONs or run folders holding one): a radar
+  chart, the ablation table (Table II layout; Markdown and CSV) and report.md in --out."""
+
+  paths: tyro.conf.Positional[tuple[str, ...]]
+  out: str
+  """Output folder."""
+  names: tuple[str, ...] = ()
+  """One label per path, in order; default: each checkpoint's run folder name."""
+  no_distill: str | None = None
+  """The method whose locomotion metrics are not comparable (the paper's w/o Distill)."""
+
+  def run(self) -> int:
+    from cwi.evaluation.compare import (
+      ablation_table,
+      load_result,
+      mark_not_comparable,
+      write_comparison,
+    )
+
+    if self.names and len(self.names) != len(self.paths):
+      raise ValueError(f"--names gives {len(self.names)} names for {len(self.paths)} paths")
+    names = self.names or (None,) * len(self.paths)
+    results = [load_result(p, n) for p, n in zip(self.paths, names, strict=True)]
+    results = mark_not_comparable(results, self.no_distill)
+    written = write_comparison(results, self.out)
+    print(ablation_table(results)[0])
+    for path in written.values():
+      print(f"written: {path}")
+    return 0
+
+
+@dataclass
 class Demo:
   """The whole pipeline with no data, in minutes on a CPU: synthetic dataset, a few teacher and
   student iterations, the student evaluated, a report (prints where everything was written)."""
@@ -456,6 +489,7 @@ COMMANDS: dict[str, type] = {
   "play": Play,
   "train": Train,
   "eval": Eval,
+  "compare": Compare,
   "demo": Demo,
 }
 

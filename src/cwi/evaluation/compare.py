@@ -1,0 +1,365 @@
+"""`cwi compare`: several methods' `cwi eval` results side by side (paper Sec. IV).
+
+A radar chart like the comparison figure (each metric min-max normalised across the methods so
+that outward is better, raw values annotated) and the ablation table in Table II's layout (best
+per column in bold; a row marked not comparable, the paper's w/o Distill, is shown with a dagger
+and left out of the ranking except for its end-effector columns), tied together in report.md
+with each method's provenance.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from cwi.evaluation.protocol import METRIC_UNITS
+
+HIGHER_IS_BETTER = frozenset({"SR"})
+"""Metrics where a larger value is better; every other metric is an error (lower is better)."""
+
+COMPARISON_METRICS = ("SR", "p_err_mm", "R_err_rad", "v_err", "omega_err", "h_err_mm")
+"""The radar chart's axes: the comparison study's metrics (all upper key bodies)."""
+
+TABLE_COLUMNS = (
+  "SR",
+  "v_err",
+  "omega_err",
+  "h_err_mm",
+  "p_ee_mm",
+  "R_ee_rad",
+  "d_dtw",
+  "q_ddot_p95",
+)
+"""Table II's columns in its order, with SR (not in the paper's table) first."""
+
+LOCOMOTION_COLUMNS = ("v_err", "omega_err", "h_err_mm")
+
+RANKED_WHEN_NOT_COMPARABLE = frozenset({"p_ee_mm", "R_ee_rad"})
+"""The only columns ranked for a not-comparable row: Table II greys out (does not rank) all of
+w/o Distill's other cells, the locomotion ones and d_dtw / q_ddot_p95 too."""
+
+LABELS = {
+  "SR": "SR",
+  "p_err_mm": "p_err",
+  "R_err_rad": "R_err",
+  "p_ee_mm": "p_ee",
+  "R_ee_rad": "R_ee",
+  "v_err": "v_err",
+  "omega_err": "omega_err",
+  "h_err_mm": "h_err",
+  "q_ddot_p95": "q_ddot_p95",
+  "d_dtw": "d_dtw",
+}
+
+DAGGER = "†"
+
+INNER_RADIUS = 0.15
+"""Where a normalised 0 (the worst value) is drawn, so that the worst methods' labels do not all
+meet at the centre."""
+
+
+@dataclass(frozen=True)
+class MethodResult:
+  """One method's `cwi eval` metrics JSON, under the name it is shown with."""
+
+  name: str
+  source: Path
+  """The metrics JSON it was read from."""
+  task: str
+  metrics: dict[str, float | None]
+  protocol: dict = field(default_factory=dict)
+  checkpoint: dict = field(default_factory=dict)
+  not_comparable_locomotion: bool = False
+  """Its locomotion (and other non end-effector) metrics are shown but not ranked."""
+
+  def value(self, metric: str) -> float | None:
+    """The metric as a finite float, or None when missing or not a number."""
+    raw = self.metrics.get(metric)
+    if isinstance(raw, bool) or not isinstance(raw, int | float):
+      return None
+    return float(raw) if math.isfinite(raw) else None
+
+
+def label(metric: str) -> str:
+  """A column / axis label with the unit, e.g. `h_err (mm)`."""
+  unit = METRIC_UNITS.get(metric)
+  name = LABELS.get(metric, metric)
+  return f"{name} ({unit})" if unit else name
+
+
+def _metrics_json(path: Path) -> Path:
+  """The metrics JSON a path names: itself, or the one in a run folder."""
+  if path.is_file():
+    return path
+  if not path.is_dir():
+    raise FileNotFoundError(f"{path}: no such metrics JSON or run folder")
+  checkpoints = sorted(
+    (p for p in path.glob("model_*.pt") if re.fullmatch(r"model_\d+\.pt", p.name)),
+    key=lambda p: int(p.stem.split("_")[1]),
+  )
+  if checkpoints and checkpoints[-1].with_suffix(".eval.json").is_file():
+    return checkpoints[-1].with_suffix(".eval.json")
+  found = sorted(path.glob("*eval*.json"), key=lambda p: (p.stat().st_mtime, p.name))
+  if not found:
+    raise FileNotFoundError(
+      f"{path}: no metrics JSON in this folder (expected model_<it>.eval.json from `cwi eval` "
+      "next to the last checkpoint, or any *eval*.json)"
+    )
+  return found[-1]
+
+
+def load_result(path: str | Path, name: str | None = None) -> MethodResult:
+  """Read a `cwi eval` metrics JSON, given as the file or as a run folder holding one.
+
+  The method is called `name`, else after the checkpoint's run folder, else the JSON's folder,
+  else its task.
+  """
+  source = _metrics_json(Path(path))
+  try:
+    data = json.loads(source.read_text())
+  except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+    raise ValueError(f"{source}: not a readable metrics JSON ({err})") from err
+  if not isinstance(data, dict) or not isinstance(data.get("metrics"), dict):
+    raise ValueError(f"{source}: not a `cwi eval` metrics JSON (no 'metrics' object)")
+  checkpoint = data.get("checkpoint") if isinstance(data.get("checkpoint"), dict) else {}
+  protocol = data.get("protocol") if isinstance(data.get("protocol"), dict) else {}
+  task = str(data.get("task") or "unknown")
+  if not name:
+    ckpt_path = checkpoint.get("path")
+    run_folder = Path(ckpt_path).parent.name if ckpt_path else source.resolve().parent.name
+    name = run_folder or task
+  return MethodResult(name, source, task, dict(data["metrics"]), protocol, checkpoint)
+
+
+def normalise(values: Sequence[float | None], higher_is_better: bool) -> list[float | None]:
+  """Min-max normalise so that the best value maps to 1 and the worst to 0; all equal values
+  map to 0.5; None / NaN stay None and take no part."""
+  finite = [v for v in values if v is not None and math.isfinite(v)]
+  if not finite:
+    return [None] * len(values)
+  lo, hi = min(finite), max(finite)
+  out: list[float | None] = []
+  for v in values:
+    if v is None or not math.isfinite(v):
+      out.append(None)
+    elif hi == lo:
+      out.append(0.5)
+    else:
+      t = (v - lo) / (hi - lo)
+      out.append(t if higher_is_better else 1.0 - t)
+  return out
+
+
+def _format(value: float | None) -> str:
+  return "n/a" if value is None else f"{value:.4g}"
+
+
+def radar_chart(
+  results: Sequence[MethodResult],
+  metrics: Sequence[str],
+  out_png: str | Path,
+  out_svg: str | Path,
+) -> list[str]:
+  """Draw one polygon per method over `metrics` (outward = better); returns the notes on the
+  skipped values (also printed under the chart)."""
+  import matplotlib
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  import numpy as np
+
+  if len(metrics) < 3:
+    raise ValueError(f"a radar chart needs at least 3 metrics, got {list(metrics)}")
+  angles = np.linspace(0.0, 2.0 * np.pi, len(metrics), endpoint=False)
+  columns = {m: normalise([r.value(m) for r in results], m in HIGHER_IS_BETTER) for m in metrics}
+  notes = [
+    f"{r.name}: {m} n/a (skipped)"
+    for m in metrics
+    for r, v in zip(results, columns[m], strict=True)
+    if v is None
+  ]
+  fig, ax = plt.subplots(figsize=(8, 8), subplot_kw={"projection": "polar"})
+  try:
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, result in enumerate(results):
+      norm = np.array([np.nan if c[i] is None else c[i] for c in columns.values()])
+      radius = INNER_RADIUS + (1.0 - INNER_RADIUS) * norm
+      closed_a, closed_r = np.append(angles, angles[0]), np.append(radius, radius[0])
+      color = colors[i % len(colors)]
+      ax.plot(closed_a, closed_r, color=color, linewidth=2, label=result.name)
+      keep = ~np.isnan(radius)
+      if keep.all():
+        ax.fill(angles, radius, color=color, alpha=0.12)
+      for angle, r, metric in zip(angles, radius, metrics, strict=True):
+        if not np.isnan(r):
+          ax.annotate(
+            _format(result.value(metric)),
+            (angle, r),
+            textcoords="offset points",
+            xytext=(4, 4 + 9 * (i % 3)),
+            fontsize=7,
+            color=color,
+          )
+    arrows = ["↑" if m in HIGHER_IS_BETTER else "↓" for m in metrics]
+    ax.set_xticks(angles)
+    ax.set_xticklabels([f"{label(m)} {a}" for m, a in zip(metrics, arrows, strict=True)])
+    ax.set_ylim(0.0, 1.08)
+    ax.set_yticks([INNER_RADIUS + (1.0 - INNER_RADIUS) * t for t in (0.0, 0.5, 1.0)])
+    ax.set_yticklabels([])
+    ax.set_title("min-max normalised across methods; outward = better", pad=24)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.06), ncol=min(len(results), 4))
+    if notes:
+      fig.text(0.02, 0.02, "\n".join(notes), fontsize=7, va="bottom")
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=150)
+    fig.savefig(out_svg)
+  finally:
+    plt.close(fig)
+  return notes
+
+
+def _ranked(result: MethodResult, metric: str) -> bool:
+  return not result.not_comparable_locomotion or metric in RANKED_WHEN_NOT_COMPARABLE
+
+
+def best_rows(results: Sequence[MethodResult], metric: str) -> set[int]:
+  """Indices of the rows holding the best ranked value of `metric` (ties: all of them)."""
+  values = {i: r.value(metric) for i, r in enumerate(results) if _ranked(r, metric)}
+  finite = {i: v for i, v in values.items() if v is not None}
+  if not finite:
+    return set()
+  best = (max if metric in HIGHER_IS_BETTER else min)(finite.values())
+  return {i for i, v in finite.items() if v == best}
+
+
+def ablation_table(
+  results: Sequence[MethodResult], columns: Sequence[str] = TABLE_COLUMNS
+) -> tuple[str, str]:
+  """Table II: (Markdown, CSV). Rows in the given order; best per column bold (Markdown) or
+  starred (CSV); a not-comparable row's unranked cells carry a dagger."""
+  best = {m: best_rows(results, m) for m in columns}
+  header = ["Method", *(label(m) for m in columns)]
+  md_rows, csv_rows = [], []
+  for i, result in enumerate(results):
+    name = result.name + (DAGGER if result.not_comparable_locomotion else "")
+    md, flat = [f"**{name}**"], [name]
+    for metric in columns:
+      text = _format(result.value(metric))
+      if not _ranked(result, metric):
+        md.append(f"*{text}*{DAGGER}")
+        flat.append(text + DAGGER)
+      elif i in best[metric]:
+        md.append(f"**{text}**")
+        flat.append(text + "*")
+      else:
+        md.append(text)
+        flat.append(text)
+    md_rows.append(md)
+    csv_rows.append(flat)
+  lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+  lines += ["| " + " | ".join(row) + " |" for row in md_rows]
+  directions = ", ".join(label(m) for m in columns if m in HIGHER_IS_BETTER) or "none"
+  lines += ["", f"**Bold**: best per column (higher is better for {directions}; lower otherwise)."]
+  for result in results:
+    if result.not_comparable_locomotion:
+      lines.append(
+        f"{DAGGER} *{result.name}* fails upper-body tracking: its locomotion and other "
+        "non end-effector metrics are reported for transparency but not directly comparable, "
+        "so not ranked."
+      )
+  buffer = io.StringIO()
+  writer = csv.writer(buffer, lineterminator="\n")
+  writer.writerow(header)
+  writer.writerows(csv_rows)
+  return "\n".join(lines) + "\n", buffer.getvalue()
+
+
+def git_commit(cwd: str | Path | None = None) -> str:
+  """`git rev-parse HEAD` of the repository holding this code, or "unknown"."""
+  try:
+    done = subprocess.run(
+      ["git", "rev-parse", "HEAD"],
+      cwd=cwd or Path(__file__).resolve().parent,
+      capture_output=True,
+      text=True,
+      timeout=10,
+    )
+  except (OSError, subprocess.SubprocessError):
+    return "unknown"
+  commit = done.stdout.strip()
+  return commit if done.returncode == 0 and commit else "unknown"
+
+
+def report(results: Sequence[MethodResult], table_md: str, notes: Sequence[str]) -> str:
+  """report.md: the table, the figure and each method's provenance."""
+  lines = ["# Method comparison", "", "## Ablation table (Table II layout)", "", table_md]
+  lines += ["## Radar chart", "", "![comparison](comparison.png)", ""]
+  lines += ["Vector version: [comparison.svg](comparison.svg).", ""]
+  lines += [f"- {note}" for note in notes]
+  lines += ["", "## Provenance", "", f"cwi code commit: `{git_commit()}`", ""]
+  for result in results:
+    ckpt = result.checkpoint
+    lines += [
+      f"### {result.name}",
+      "",
+      f"- metrics JSON: `{result.source}`",
+      f"- task: {result.task}",
+      f"- checkpoint: `{ckpt.get('path', 'unknown')}`",
+      f"- sha256 (first 16): `{ckpt.get('sha256_16', 'unknown')}`",
+      f"- iteration: {ckpt.get('iteration', 'unknown')}",
+      f"- protocol: `{json.dumps(result.protocol, sort_keys=True)}`",
+      "",
+    ]
+  return "\n".join(lines)
+
+
+OUTPUT_FILES = ("comparison.png", "comparison.svg", "ablation.md", "ablation.csv", "report.md")
+
+
+def write_comparison(
+  results: Sequence[MethodResult],
+  out_dir: str | Path,
+  metrics: Sequence[str] = COMPARISON_METRICS,
+) -> dict[str, Path]:
+  """Write the chart, the table (md, csv) and report.md into `out_dir`. Everything is made in a
+  temporary folder next to it first; each file is then renamed into place."""
+  if not results:
+    raise ValueError("nothing to compare: no results")
+  names = [r.name for r in results]
+  if len(set(names)) != len(names):
+    raise ValueError(f"method names must differ, got {names} (pass --names)")
+  out = Path(out_dir)
+  out.mkdir(parents=True, exist_ok=True)
+  tmp = Path(tempfile.mkdtemp(dir=out, prefix=".compare."))
+  try:
+    notes = radar_chart(results, metrics, tmp / "comparison.png", tmp / "comparison.svg")
+    table_md, table_csv = ablation_table(results)
+    (tmp / "ablation.md").write_text(table_md)
+    (tmp / "ablation.csv").write_text(table_csv)
+    (tmp / "report.md").write_text(report(results, table_md, notes))
+    written = {}
+    for name in OUTPUT_FILES:
+      os.replace(tmp / name, out / name)
+      written[name] = out / name
+  finally:
+    shutil.rmtree(tmp, ignore_errors=True)
+  return written
+
+
+def mark_not_comparable(results: Sequence[MethodResult], name: str | None) -> list[MethodResult]:
+  """The results with the method called `name` marked not comparable (the paper's w/o Distill)."""
+  if name is None:
+    return list(results)
+  if name not in {r.name for r in results}:
+    raise ValueError(f"--no-distill {name!r} names no method; methods: {[r.name for r in results]}")
+  return [replace(r, not_comparable_locomotion=r.name == name) for r in results]

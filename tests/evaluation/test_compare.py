@@ -1,0 +1,174 @@
+"""`cwi.evaluation.compare` and `cwi compare` on metric JSONs written here with chosen values."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from cwi.evaluation.compare import (
+  TABLE_COLUMNS,
+  ablation_table,
+  label,
+  load_result,
+  mark_not_comparable,
+  normalise,
+  write_comparison,
+)
+
+# Full is best on SR (higher is better), p_ee, v_err; NoDistill has the lowest (best) locomotion
+# errors and d_dtw but is not comparable there; SingleAMP is best on R_ee; NoAMP on nothing.
+VALUES = {
+  "Full": dict(SR=98.0, v_err=0.100, omega_err=0.1825, h_err_mm=19.65, p_ee_mm=42.91,
+               R_ee_rad=0.1708, d_dtw=0.452, q_ddot_p95=28.8),
+  "NoDistill": dict(SR=90.0, v_err=0.099, omega_err=0.147, h_err_mm=19.43, p_ee_mm=173.2,
+                    R_ee_rad=0.6723, d_dtw=0.444, q_ddot_p95=28.1),
+  "SingleAMP": dict(SR=97.0, v_err=0.110, omega_err=0.192, h_err_mm=21.07, p_ee_mm=42.93,
+                    R_ee_rad=0.1696, d_dtw=0.615, q_ddot_p95=35.1),
+  "NoAMP": dict(SR=96.0, v_err=0.125, omega_err=0.242, h_err_mm=22.52, p_ee_mm=42.92,
+                R_ee_rad=0.1702, d_dtw=1.413, q_ddot_p95=39.3),
+}  # fmt: skip
+for i, values in enumerate(VALUES.values()):
+  values.update(p_err_mm=30.0 + i, R_err_rad=0.2)
+
+
+def _write_eval(root: Path, name: str, metrics: dict) -> Path:
+  """A run folder as `cwi train` + `cwi eval` leave it: model_<it>.pt and its .eval.json."""
+  run = root / name
+  run.mkdir(parents=True)
+  (run / "model_5.pt").write_bytes(b"old")
+  (run / "model_10.pt").write_bytes(b"last")
+  data = {
+    "task": "Cwi-Student-Oli",
+    "metrics": metrics,
+    "protocol": {"version": 1, "episodes": 64, "seed": 0},
+    "checkpoint": {"path": str(run / "model_10.pt"), "sha256_16": f"sha-{name}", "iteration": 10},
+  }
+  (run / "model_10.eval.json").write_text(json.dumps(data))
+  return run
+
+
+@pytest.fixture
+def runs(tmp_path: Path) -> list[Path]:
+  return [_write_eval(tmp_path / "runs", name, m) for name, m in VALUES.items()]
+
+
+def _results(runs: list[Path]):
+  results = [load_result(run) for run in runs]
+  return mark_not_comparable(results, "NoDistill")
+
+
+def test_load_result_from_folder_or_file_and_names(runs):
+  from_folder = load_result(runs[0])
+  assert from_folder.name == "Full" and from_folder.source == runs[0] / "model_10.eval.json"
+  assert from_folder.value("SR") == 98.0 and from_folder.checkpoint["iteration"] == 10
+  named = load_result(runs[0] / "model_10.eval.json", "CWI")
+  assert named.name == "CWI" and named.task == "Cwi-Student-Oli"
+
+
+def test_bad_paths_give_an_error_naming_them(tmp_path):
+  missing = tmp_path / "nowhere"
+  with pytest.raises(FileNotFoundError, match="nowhere"):
+    load_result(missing)
+  empty = tmp_path / "empty_run"
+  empty.mkdir()
+  with pytest.raises(FileNotFoundError, match="empty_run"):
+    load_result(empty)
+  junk = tmp_path / "junk.eval.json"
+  junk.write_text('{"task": "x"}')
+  with pytest.raises(ValueError, match=re.escape(str(junk))):
+    load_result(junk)
+
+
+def test_normalise_best_is_one_worst_is_zero():
+  assert normalise([1.0, 3.0, 2.0], higher_is_better=True) == [0.0, 1.0, 0.5]
+  assert normalise([1.0, 3.0, 2.0], higher_is_better=False) == [1.0, 0.0, 0.5]
+  assert normalise([2.0, 2.0], higher_is_better=False) == [0.5, 0.5]
+  assert normalise([None, math.nan, 4.0, 1.0], higher_is_better=False) == [None, None, 0.0, 1.0]
+
+
+def test_table_columns_best_marks_and_dagger(runs):
+  results = _results(runs)
+  md, flat = ablation_table(results)
+  rows = list(csv.reader(io.StringIO(flat)))
+  expected = ["Method", *(label(m) for m in TABLE_COLUMNS)]
+  assert rows[0] == expected
+  assert expected[1:] == [
+    "SR (%)",
+    "v_err (m/s)",
+    "omega_err (rad/s)",
+    "h_err (mm)",
+    "p_ee (mm)",
+    "R_ee (rad)",
+    "d_dtw (rad)",
+    "q_ddot_p95 (rad/s^2)",
+  ]
+  assert md.splitlines()[0] == "| " + " | ".join(expected) + " |"
+  assert [r[0] for r in rows[1:]] == ["Full", "NoDistill†", "SingleAMP", "NoAMP"]
+  table = {r[0]: dict(zip(expected[1:], r[1:], strict=True)) for r in rows[1:]}
+  full, nodistill, single = table["Full"], table["NoDistill†"], table["SingleAMP"]
+  assert full["SR (%)"] == "98*"  # higher is better
+  assert full["v_err (m/s)"] == "0.1*" and full["omega_err (rad/s)"] == "0.1825*"
+  assert full["h_err (mm)"] == "19.65*" and full["p_ee (mm)"] == "42.91*"
+  assert full["d_dtw (rad)"] == "0.452*" and full["q_ddot_p95 (rad/s^2)"] == "28.8*"
+  assert single["R_ee (rad)"] == "0.1696*"
+  for column in ("v_err (m/s)", "omega_err (rad/s)", "h_err (mm)"):
+    assert nodistill[column].endswith("†") and "*" not in nodistill[column]
+  assert nodistill["p_ee (mm)"] == "173.2"  # ranked (and worst)
+  md_rows = {line.split(" | ")[0]: line for line in md.splitlines() if line.startswith("| **")}
+  assert "**0.1825**" in md_rows["| **Full**"] and "**98**" in md_rows["| **Full**"]
+  assert "*0.147*†" in md_rows["| **NoDistill†**"] and "**0.147**" not in md
+  assert "**0.1696**" in md_rows["| **SingleAMP**"]
+  assert "† *NoDistill*" in md
+
+
+def test_write_comparison_files_and_report(runs, tmp_path):
+  results = _results(runs)
+  out = tmp_path / "cmp"
+  written = write_comparison(results, out)
+  assert sorted(written) == sorted(
+    ["comparison.png", "comparison.svg", "ablation.md", "ablation.csv", "report.md"]
+  )
+  for path in written.values():
+    assert path.parent == out and path.stat().st_size > 0
+  assert (out / "comparison.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+  assert "<svg" in (out / "comparison.svg").read_text()
+  assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []
+  text = (out / "report.md").read_text()
+  assert "comparison.png" in text and "| Method |" in text and "cwi code commit:" in text
+  for run, result in zip(runs, results, strict=True):
+    assert str(run / "model_10.pt") in text and f"sha-{result.name}" in text
+
+
+def test_radar_chart_skips_missing_values_with_a_note(runs, tmp_path):
+  results = _results(runs)
+  results[2].metrics["SR"] = None
+  write_comparison(results, tmp_path / "cmp")
+  assert "SingleAMP: SR n/a (skipped)" in (tmp_path / "cmp" / "report.md").read_text()
+
+
+def test_duplicate_names_are_refused(runs, tmp_path):
+  with pytest.raises(ValueError, match="--names"):
+    write_comparison([load_result(runs[0]), load_result(runs[0])], tmp_path / "cmp")
+
+
+def test_cli_end_to_end(runs, tmp_path, capsys):
+  from cwi.cli import main
+
+  out = tmp_path / "cli_out"
+  names = ["CWI", "w/o Distill", "Single AMP", "w/o AMP"]
+  argv = ["compare", *map(str, runs), "--out", str(out), "--names", *names]
+  assert main([*argv, "--no-distill", "w/o Distill"]) == 0
+  printed = capsys.readouterr().out
+  assert "| Method | SR (%) |" in printed and "w/o Distill†" in printed
+  assert f"written: {out / 'report.md'}" in printed
+  assert "CWI" in (out / "ablation.csv").read_text()
+  assert main([*argv, "--no-distill", "nobody"]) == 2
+  assert "nobody" in capsys.readouterr().err
+  assert main(["compare", str(tmp_path / "missing"), "--out", str(out)]) == 2
+  assert "missing" in capsys.readouterr().err
