@@ -51,13 +51,22 @@ def base_height(env: ManagerBasedRlEnv, robot: Entity) -> torch.Tensor:
   return robot.data.root_link_pos_w[:, 2] - env.scene.env_origins[:, 2]
 
 
+def _in_base_frame(
+  robot: Entity, pos_w: torch.Tensor, quat_w: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+  """World poses (N, K, 3) / (N, K, 4) as positions and orientations in the base frame."""
+  base_rot_t = matrix_from_quat(robot.data.root_link_quat_w).transpose(-1, -2)
+  rel = pos_w - robot.data.root_link_pos_w[:, None]
+  pos = torch.einsum("nij,nkj->nki", base_rot_t, rel)
+  return pos, base_rot_t[:, None] @ matrix_from_quat(quat_w)
+
+
 def links_b(robot: Entity, body_ids: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
   """(N, K, 3) positions and (N, K, 3, 3) orientations of bodies in the base frame (as M_u)."""
-  base_rot_t = matrix_from_quat(robot.data.root_link_quat_w).transpose(-1, -2)
-  rel = robot.data.body_link_pos_w[:, body_ids] - robot.data.root_link_pos_w[:, None]
-  pos = torch.einsum("nij,nkj->nki", base_rot_t, rel)
-  rot = base_rot_t[:, None] @ matrix_from_quat(robot.data.body_link_quat_w[:, body_ids])
-  return pos, rot
+  data = robot.data
+  return _in_base_frame(
+    robot, data.body_link_pos_w[:, body_ids], data.body_link_quat_w[:, body_ids]
+  )
 
 
 def upper_keypoints_b(robot: Entity, body_ids: list[int], offsets: torch.Tensor) -> torch.Tensor:
@@ -80,11 +89,8 @@ def hand_keypoints_b(robot: Entity, site_ids: list[int], offsets: torch.Tensor) 
 
 def hand_frames_b(robot: Entity, site_ids: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
   """(N, 2, 3) origins and (N, 2, 3, 3) orientations of the hand sites in the base frame."""
-  base_rot_t = matrix_from_quat(robot.data.root_link_quat_w).transpose(-1, -2)
-  rel = robot.data.site_pos_w[:, site_ids] - robot.data.root_link_pos_w[:, None]
-  pos = torch.einsum("nij,nhj->nhi", base_rot_t, rel)
-  rot = base_rot_t[:, None] @ matrix_from_quat(robot.data.site_quat_w[:, site_ids])
-  return pos, rot
+  data = robot.data
+  return _in_base_frame(robot, data.site_pos_w[:, site_ids], data.site_quat_w[:, site_ids])
 
 
 def hand_frames_from_keypoints(
