@@ -16,6 +16,7 @@ import tyro
 warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=FutureWarning)
 
 from cwi.demo import DemoOptions  # noqa: E402
+from cwi.deploy.export import ExportOptions  # noqa: E402
 from cwi.env.play import PlayOptions  # noqa: E402
 from cwi.evaluation.protocol import EvalOptions  # noqa: E402
 from cwi.learning.train import TrainOptions  # noqa: E402
@@ -467,6 +468,21 @@ class Compare:
 
 
 @dataclass
+class Export:
+  """Export a checkpoint's policy as ONNX (observation normaliser inside) with a metadata JSON
+  (observation layout, joints with PD gains / q0 / action scale, control period, command ranges,
+  provenance); checked against torch with onnxruntime."""
+
+  options: Annotated[ExportOptions, tyro.conf.OmitArgPrefixes]
+
+  def run(self) -> int:
+    from cwi.deploy.export import export_policy
+
+    export_policy(self.options)
+    return 0
+
+
+@dataclass
 class Demo:
   """The whole pipeline with no data, in minutes on a CPU: synthetic dataset, a few teacher and
   student iterations, the student evaluated, a report (prints where everything was written)."""
@@ -490,6 +506,7 @@ COMMANDS: dict[str, type] = {
   "train": Train,
   "eval": Eval,
   "compare": Compare,
+  "export": Export,
   "demo": Demo,
 }
 

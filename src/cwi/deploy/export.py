@@ -1,0 +1,200 @@
+"""`cwi export`: a checkpoint's policy as ONNX plus the metadata a deploy program needs.
+
+`<name>.onnx` maps the actor's concatenated observation (N, obs_dim), raw as the env computes it,
+to the mean action (N, num_actions); the observation normaliser is inside the graph. Next to it,
+`<name>.json` says how to build that input and use the output: the observation terms in order
+with their sizes and history lengths, the joints in action order with PD gains, nominal pose,
+action scale and limits (q* = q0 + alpha * a), the control period, the command ranges, the robot
+and the checkpoint's provenance. The export is checked against torch with onnxruntime on random
+observations before anything is written; both files are written atomically.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from cwi.files import write_file_atomic, write_json
+
+EXPORT_FORMAT = "cwi.policy_export"
+EXPORT_VERSION = 1
+ONNX_TOLERANCE = 1e-5
+
+
+@dataclass
+class ExportOptions:
+  checkpoint: str
+  task: str | None = None
+  """The checkpoint's task; read from its run's summary.json when not given."""
+  out: str | None = None
+  """Output folder; default: next to the checkpoint."""
+  name: str = "policy"
+  dataset: str = ""
+  """Only to build the env the observation layout is read from; "" uses the synthetic one."""
+
+
+def export_policy(options: ExportOptions, log: Callable[[str], None] = print) -> dict:
+  from mjlab.tasks.registry import load_env_cfg, load_rl_cfg
+
+  from cwi.env.cfg import ACTOR_GROUP
+  from cwi.env.commands import UPPER_COMMAND
+  from cwi.env.grouped import CwiRlEnv
+  from cwi.env.tasks import parse_task_id
+  from cwi.evaluation.protocol import provenance, task_of_checkpoint
+  from cwi.learning.build import load_actor
+  from cwi.robots import get_robot
+
+  checkpoint = Path(options.checkpoint)
+  if not checkpoint.is_file():
+    raise FileNotFoundError(f"checkpoint {checkpoint} does not exist")
+  task = options.task or task_of_checkpoint(checkpoint)
+  robot, variant = parse_task_id(task)
+  group = ACTOR_GROUP[variant]
+  cfg = load_env_cfg(task, play=True)
+  cfg.scene.num_envs = 1
+  # The layout does not depend on the data; a dataset is needed to build the env at all.
+  cfg.commands[UPPER_COMMAND].dataset = options.dataset
+  env = CwiRlEnv(cfg, device="cpu")
+  try:
+    obs = env.observation_manager.compute()
+    layout = observation_layout(env, group)
+    step_dt = env.step_dt
+  finally:
+    env.close()
+  obs_td = TensorDict(obs, batch_size=[1])
+  actor = load_actor(
+    checkpoint,
+    obs_td,
+    (group,),
+    get_robot(robot).num_actions,
+    "cpu",
+    fallback_cfg=asdict(load_rl_cfg(task).actor),
+  )
+  onnx_bytes = to_onnx(actor)
+  max_error = check_onnx(onnx_bytes, actor, layout["size"])
+  out = Path(options.out) if options.out else checkpoint.parent
+  onnx_path, meta_path = out / f"{options.name}.onnx", out / f"{options.name}.json"
+  meta = metadata(robot, task, group, layout, step_dt, checkpoint, provenance, max_error)
+  meta["onnx"] = {"file": onnx_path.name, "input": "obs", "output": "actions"}
+  write_file_atomic(onnx_path, onnx_bytes)
+  write_json(meta_path, meta)
+  log(f"exported {task} ({layout['size']} inputs -> {meta['num_actions']} actions)")
+  log(f"  {onnx_path}\n  {meta_path}\n  onnxruntime vs torch: max |diff| {max_error:.2e}")
+  return meta
+
+
+def observation_layout(env, group: str) -> dict:
+  """The actor group's terms in input order: name, size per frame, history length."""
+  manager = env.observation_manager
+  names = manager.active_terms[group]
+  dims = manager.group_obs_term_dim[group]
+  terms, offset = [], 0
+  for name, dim in zip(names, dims, strict=True):
+    size = math.prod(dim)
+    history = manager.get_term_cfg(group, name).history_length or 1
+    terms.append(
+      {
+        "name": name,
+        "offset": offset,
+        "size": size,
+        "history": history,
+        "frame_size": size // history,
+        "order": "oldest first" if history > 1 else "current",
+      }
+    )
+    offset += size
+  return {"group": group, "size": offset, "terms": terms}
+
+
+def to_onnx(actor) -> bytes:
+  """The actor (normaliser, MLP, mean of its distribution) as an ONNX graph, batch size 1."""
+  model = actor.as_onnx(verbose=False).to("cpu").eval()
+  buffer = io.BytesIO()
+  torch.onnx.export(
+    model,
+    model.get_dummy_inputs(),
+    buffer,
+    export_params=True,
+    opset_version=18,
+    input_names=model.input_names,
+    output_names=model.output_names,
+    dynamic_axes={},
+    dynamo=False,
+  )
+  return buffer.getvalue()
+
+
+def check_onnx(onnx_bytes: bytes, actor, obs_size: int, samples: int = 16) -> float:
+  """Largest |onnxruntime - torch| over random observations; raises above ONNX_TOLERANCE."""
+  import onnxruntime as ort
+
+  session = ort.InferenceSession(onnx_bytes, providers=["CPUExecutionProvider"])
+  model = actor.as_onnx(verbose=False).to("cpu").eval()
+  generator = torch.Generator().manual_seed(0)
+  worst = 0.0
+  for _ in range(samples):
+    x = torch.randn(1, obs_size, generator=generator)
+    with torch.inference_mode():
+      expected = model(x).numpy()
+    got = session.run(None, {"obs": x.numpy()})[0]
+    worst = max(worst, float(np.abs(got - expected).max()))
+  if not worst <= ONNX_TOLERANCE:
+    raise ValueError(f"ONNX export differs from torch by {worst:.2e} (> {ONNX_TOLERANCE})")
+  return worst
+
+
+def metadata(
+  robot: str,
+  task: str,
+  group: str,
+  layout: dict,
+  step_dt: float,
+  checkpoint: Path,
+  provenance: Callable[[Path], dict],
+  max_error: float,
+) -> dict:
+  from cwi.robots import get_robot
+
+  spec = get_robot(robot)
+  joints = [
+    {
+      "name": j.name,
+      "group": j.group,
+      "kp": j.stiffness,
+      "kd": j.damping,
+      "q0": j.nominal,
+      "action_scale": j.action_scale,
+      "lower": j.lower,
+      "upper": j.upper,
+      "effort_limit": j.effort_limit,
+      "velocity_limit": j.velocity_limit,
+    }
+    for j in spec.joints
+  ]
+  return {
+    "format": EXPORT_FORMAT,
+    "version": EXPORT_VERSION,
+    "robot": robot,
+    "task": task,
+    "observation": layout,
+    "num_actions": len(joints),
+    "action": "joint position targets q* = q0 + action_scale * a, in `joints` order",
+    "joints": joints,
+    "control_period_s": step_dt,
+    "physics_dt_s": spec.physics_dt,
+    "decimation": spec.decimation,
+    "command_ranges": spec.command_ranges.as_dict(),
+    "hand_frames": [
+      {"side": f.side, "site": f.site, "body": f.body, "keypoint_offsets": f.keypoint_offsets}
+      for f in spec.hand_frames
+    ],
+    "checkpoint": provenance(checkpoint),
+    "onnx_check_max_abs_error": max_error,
+  }

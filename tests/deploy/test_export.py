@@ -1,0 +1,52 @@
+"""`cwi export` on a real (one-iteration) teacher checkpoint: onnxruntime reproduces torch's mean
+actions within 1e-5 (normaliser inside the graph), and the metadata describes the input and the
+joints; bad input is named."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import onnxruntime as ort
+import torch
+
+from cwi.cli import main
+from cwi.deploy.export import ExportOptions, export_policy
+from cwi.robots import get_robot
+
+
+def test_export_matches_torch_and_describes_the_policy(tmp_path, oli_dataset, oli_teacher_run):
+  out = tmp_path / "export"
+  meta = export_policy(
+    ExportOptions(
+      checkpoint=str(oli_teacher_run.checkpoint), out=str(out), dataset=str(oli_dataset)
+    ),
+    log=lambda _: None,
+  )
+  assert json.loads((out / "policy.json").read_text()) == json.loads(json.dumps(meta))
+  spec = get_robot("oli")
+  assert [j["name"] for j in meta["joints"]] == list(spec.joint_names)
+  layout = meta["observation"]
+  assert layout["group"] == "teacher" and layout["size"] == 295
+  assert sum(t["size"] for t in layout["terms"]) == layout["size"]
+  assert meta["control_period_s"] == spec.policy_dt
+  # An independent check of the graph: torch's actor (with its normaliser) vs onnxruntime.
+  from tensordict import TensorDict
+
+  from cwi.learning.build import load_actor
+
+  obs = TensorDict({"teacher": torch.zeros(1, 295)}, batch_size=[1])
+  actor = load_actor(oli_teacher_run.checkpoint, obs, ("teacher",), spec.num_actions, "cpu")
+  session = ort.InferenceSession(str(out / "policy.onnx"), providers=["CPUExecutionProvider"])
+  x = torch.randn(1, 295) * 3.0
+  with torch.inference_mode():
+    expected = actor(TensorDict({"teacher": x}, batch_size=[1])).numpy()
+  got = session.run(None, {"obs": x.numpy()})[0]
+  assert got.shape == (1, spec.num_actions)
+  assert np.abs(got - expected).max() < 1e-5
+
+
+def test_bad_input_is_named(tmp_path, capsys) -> None:
+  missing = tmp_path / "model.pt"
+  assert main(["export", "--checkpoint", str(missing)]) == 2
+  assert str(missing) in capsys.readouterr().err
