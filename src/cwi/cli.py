@@ -18,6 +18,7 @@ warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=Fu
 from cwi.demo import DemoOptions  # noqa: E402
 from cwi.deploy.export import ExportOptions  # noqa: E402
 from cwi.env.play import PlayOptions  # noqa: E402
+from cwi.evaluation.experiment import ExperimentOptions  # noqa: E402
 from cwi.evaluation.protocol import EvalOptions  # noqa: E402
 from cwi.learning.train import TrainOptions  # noqa: E402
 from cwi.robots import get_robot, robot_names  # noqa: E402
@@ -483,6 +484,22 @@ class Export:
 
 
 @dataclass
+class Experiment:
+  """Train every method of a study (ablation: cwi, no-mc, no-distill, single-amp, no-amp,
+  no-amass-up; comparison: cwi vs HOVER*, FALCON*, HOMIE*), evaluate each deployable student
+  with `cwi eval`, and write the study with `cwi compare`. Methods not built yet are reported,
+  not run."""
+
+  options: Annotated[ExperimentOptions, tyro.conf.OmitArgPrefixes]
+
+  def run(self) -> int:
+    from cwi.evaluation.experiment import run_experiment
+
+    summary = run_experiment(self.options)
+    return 0 if summary["evaluated"] else 1
+
+
+@dataclass
 class Demo:
   """The whole pipeline with no data, in minutes on a CPU: synthetic dataset, a few teacher and
   student iterations, the student evaluated, a report (prints where everything was written)."""
@@ -507,6 +524,7 @@ COMMANDS: dict[str, type] = {
   "eval": Eval,
   "compare": Compare,
   "export": Export,
+  "experiment": Experiment,
   "demo": Demo,
 }
 

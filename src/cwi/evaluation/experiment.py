@@ -1,0 +1,112 @@
+"""`cwi experiment ablation|comparison`: train every method a study needs, evaluate each with the
+same protocol, and write the study (`cwi compare`). On a GPU with a few thousand iterations this
+is the paper's study; on the CPU with small `--iterations` it is a smoke run of the whole chain.
+
+Each method trains its teacher (if it has one) and its deployable student; the student is what is
+evaluated (the paper compares deployable policies). A method that fails is reported and the others
+go on; the study lists what failed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from cwi.files import write_json
+
+ABLATION_METHODS = ("cwi", "no-mc", "no-distill", "single-amp", "no-amp", "no-amass-up")
+COMPARISON_METHODS = ("cwi", "hover", "falcon", "homie")
+
+
+@dataclass
+class ExperimentOptions:
+  study: Literal["ablation", "comparison"] = "ablation"
+  out: str = "cwi_experiment"
+  robot: str = "oli"
+  iterations: int = 1000
+  """Training iterations of each stage (teacher, student) of each method."""
+  num_envs: int = 4096
+  device: str = "cpu"
+  dataset: str = ""
+  seed: int = 0
+  eval_episodes: int = 64
+  eval_episode_s: float = 10.0
+  methods: tuple[str, ...] = field(default_factory=tuple)
+  """A subset of the study's methods; default: all of them."""
+
+
+def run_experiment(options: ExperimentOptions, log: Callable[[str], None] = print) -> dict:
+  from cwi.evaluation.compare import load_result, mark_not_comparable, write_comparison
+  from cwi.evaluation.protocol import EvalOptions, run_eval
+  from cwi.learning.train import TrainOptions, run_training
+  from cwi.variants import METHODS, method
+
+  study = ABLATION_METHODS if options.study == "ablation" else COMPARISON_METHODS
+  names = options.methods or study
+  unknown = [n for n in names if n not in study]
+  if unknown:
+    raise ValueError(f"{unknown} are not methods of the {options.study} study {study}")
+  out = Path(options.out).resolve()
+  common = dict(
+    robot=options.robot,
+    dataset=options.dataset,
+    num_envs=options.num_envs,
+    device=options.device,
+    seed=options.seed,
+    max_iterations=options.iterations,
+    save_interval=options.iterations,
+    log_root=str(out / "runs"),
+  )
+  results, failures = [], {}
+  for name in names:
+    log(f"[experiment] {options.study}: {name}")
+    try:
+      m = method(name)
+      teacher = None
+      if m.two_stage:
+        teacher = run_training(TrainOptions(stage="teacher", method=name, **common), log=log)
+      student = run_training(
+        TrainOptions(
+          stage="student",
+          method=name,
+          teacher=str(teacher.checkpoint) if teacher else None,
+          **common,
+        ),
+        log=log,
+      )
+      eval_json = student.checkpoint.with_suffix(".eval.json")
+      run_eval(
+        EvalOptions(
+          checkpoint=str(student.checkpoint),
+          episodes=options.eval_episodes,
+          episode_s=options.eval_episode_s,
+          seed=options.seed,
+          dataset=options.dataset,
+          device=options.device,
+          out=str(eval_json),
+        ),
+        log=log,
+      )
+      results.append(load_result(eval_json, name))
+    except (NotImplementedError, ValueError, FileNotFoundError, FloatingPointError) as err:
+      failures[name] = f"{type(err).__name__}: {err}"
+      log(f"[experiment] {name} failed: {failures[name]}")
+  not_comparable = next(
+    (r.name for r in results if not METHODS[r.name].locomotion_comparable), None
+  )
+  results = mark_not_comparable(results, not_comparable)
+  written = write_comparison(results, out / "study") if results else {}
+  summary = {
+    "study": options.study,
+    "methods": list(names),
+    "evaluated": [r.name for r in results],
+    "failed": failures,
+    "written": [str(p) for p in written.values()],
+  }
+  write_json(out / "experiment.json", summary)
+  log(f"[experiment] evaluated {len(results)} of {len(names)} methods; study in {out / 'study'}")
+  for name, why in failures.items():
+    log(f"  not run: {name}: {why}")
+  return summary

@@ -1,0 +1,36 @@
+"""`cwi experiment ablation` as a CPU smoke run: each chosen method trains (teacher and student, or
+the student alone for no-distill), is evaluated, and lands in the study; a method not built yet is
+reported and the rest go on."""
+
+from __future__ import annotations
+
+import json
+
+from cwi.evaluation.experiment import ExperimentOptions, run_experiment
+
+
+def test_ablation_smoke_run(tmp_path, oli_dataset) -> None:
+  options = ExperimentOptions(
+    out=str(tmp_path / "exp"),
+    iterations=1,
+    num_envs=2,
+    dataset=str(oli_dataset),
+    eval_episodes=2,
+    eval_episode_s=0.2,
+    methods=("cwi", "no-distill", "no-amass-up"),
+  )
+  summary = run_experiment(options, log=lambda _: None)
+  assert summary["evaluated"] == ["cwi", "no-distill"]
+  assert (
+    "no-amass-up" in summary["failed"] and "NotImplementedError" in summary["failed"]["no-amass-up"]
+  )
+  study = tmp_path / "exp" / "study"
+  table = (study / "ablation.md").read_text()
+  assert "cwi" in table and "no-distill" in table and "†" in table
+  assert (study / "comparison.png").stat().st_size > 0
+  assert json.loads((tmp_path / "exp" / "experiment.json").read_text()) == summary
+  # no-distill trains no teacher.
+  runs = {p.parent.name for p in (tmp_path / "exp" / "runs").glob("*/*")}
+  assert runs == {"cwi-teacher-oli", "cwi-student-oli"}
+  teachers = list((tmp_path / "exp" / "runs" / "cwi-teacher-oli").iterdir())
+  assert len(teachers) == 1
