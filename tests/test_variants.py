@@ -17,7 +17,7 @@ def test_ablations_change_one_switch_each() -> None:
       for k, v in vars(stage_options(name, TrainOptions(stage="student", teacher="t.pt"))).items()
       if v != vars(TrainOptions(stage="student", teacher="t.pt"))[k]
     }
-    for name in ("cwi", "no-mc", "no-distill", "single-amp", "no-amp")
+    for name in ("cwi", "no-mc", "no-distill", "single-amp", "no-amp", "no-amass-up")
   }
   assert changed == {
     "cwi": set(),
@@ -25,6 +25,7 @@ def test_ablations_change_one_switch_each() -> None:
     "no-distill": {"distillation"},
     "single-amp": {"amp"},
     "no-amp": {"amp"},
+    "no-amass-up": {"upper_reference"},
   }
   assert stage_options("no-amp", base).amp == "none"
   assert not METHODS["no-distill"].locomotion_comparable
@@ -33,7 +34,7 @@ def test_ablations_change_one_switch_each() -> None:
 def test_single_stage_and_missing_methods_are_refused_by_name() -> None:
   with pytest.raises(ValueError, match="no teacher stage"):
     stage_options("no-distill", TrainOptions(stage="teacher"))
-  for name in ("hover", "falcon", "homie", "no-amass-up"):
+  for name in ("hover", "falcon", "homie"):
     with pytest.raises(NotImplementedError, match=name):
       method(name)
   with pytest.raises(ValueError, match="known: cwi"):

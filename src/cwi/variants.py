@@ -61,9 +61,9 @@ METHODS: dict[str, Method] = {
     ),
     Method(
       "no-amass-up",
-      "w/o AMASS-up: upper body trained on randomly sampled joint targets (as HOMIE)",
-      implemented=False,
-      missing="an upper-body command that samples joint targets instead of M_u references",
+      "w/o AMASS-up: upper body trained on random joint targets (as HOMIE), evaluated on M_u",
+      teacher={"upper_reference": "random_joints"},
+      student={"upper_reference": "random_joints"},
     ),
     Method(
       "hover",

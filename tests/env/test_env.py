@@ -268,3 +268,36 @@ def test_kabsch_recovers_a_known_rotation() -> None:
   found = mdp.kabsch_rotation(points, moved)
   assert torch.allclose(found, rot, atol=1e-5)
   assert torch.allclose(mdp.rotation_angle(found), angle, atol=1e-4)
+
+
+def test_random_joint_targets_reference_is_the_robots_own_kinematics(oli_dataset, exact_cfg):
+  # The w/o AMASS-up reference: interpolated random targets within the soft limits, and K_u /
+  # hand keypoints that a robot holding those joints reproduces.
+  cfg = exact_cfg("oli", "teacher", oli_dataset, 2)
+  cfg.commands[UPPER_COMMAND].source = "random_joints"
+  env = CwiRlEnv(cfg, device="cpu")
+  try:
+    env.reset()
+    upper = _upper(env)
+    targets = upper.random_targets
+    robot = env.scene["robot"]
+    joint_ids = torch.tensor([robot.joint_names.index(name) for name in SPEC.upper_joints])
+    soft = robot.data.soft_joint_pos_limits[0, joint_ids]
+    for _ in range(3):
+      env.step(torch.zeros(2, SPEC.num_actions))
+    q_ref = upper.ref["joint_pos"]
+    assert ((q_ref >= soft[:, 0] - 1e-6) & (q_ref <= soft[:, 1] + 1e-6)).all()
+    alpha = targets.phase.float()[:, None] / targets.steps_per_target
+    assert torch.allclose(q_ref, targets.previous + alpha * (targets.next - targets.previous))
+    robot.write_joint_state_to_sim(q_ref, torch.zeros_like(q_ref), joint_ids=joint_ids)
+    env.sim.forward()
+    body_ids, _ = robot.find_bodies(
+      [SPEC.upper_key_bodies[r] for r in UPPER_KEY_ROLES], preserve_order=True
+    )
+    points = mdp.upper_keypoints_b(robot, body_ids, upper.reference.key_keypoint_offsets)
+    assert (points - upper.ref["body_keypoints"]).norm(dim=-1).max() < 1e-4
+    hands = SceneEntityCfg("robot", site_names=tuple(f.site for f in SPEC.hand_frames))
+    hands.resolve(env.scene)
+    assert (mdp.hand_position_error(env, hands) < 1e-4).all()
+  finally:
+    env.close()

@@ -17,13 +17,11 @@ def test_ablation_smoke_run(tmp_path, oli_dataset) -> None:
     dataset=str(oli_dataset),
     eval_episodes=2,
     eval_episode_s=0.2,
-    methods=("cwi", "no-distill", "no-amass-up"),
+    methods=("cwi", "no-distill"),
   )
   summary = run_experiment(options, log=lambda _: None)
   assert summary["evaluated"] == ["cwi", "no-distill"]
-  assert (
-    "no-amass-up" in summary["failed"] and "NotImplementedError" in summary["failed"]["no-amass-up"]
-  )
+  assert summary["failed"] == {}
   study = tmp_path / "exp" / "study"
   table = (study / "ablation.md").read_text()
   assert "cwi" in table and "no-distill" in table and "†" in table
@@ -34,3 +32,9 @@ def test_ablation_smoke_run(tmp_path, oli_dataset) -> None:
   assert runs == {"cwi-teacher-oli", "cwi-student-oli"}
   teachers = list((tmp_path / "exp" / "runs" / "cwi-teacher-oli").iterdir())
   assert len(teachers) == 1
+
+
+def test_a_method_not_built_is_reported_and_skipped(tmp_path) -> None:
+  options = ExperimentOptions(study="comparison", out=str(tmp_path / "exp"), methods=("hover",))
+  summary = run_experiment(options, log=lambda _: None)
+  assert summary["evaluated"] == [] and "NotImplementedError" in summary["failed"]["hover"]

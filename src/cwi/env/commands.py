@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import torch
 from mjlab.managers.command_manager import CommandTerm, CommandTermCfg
@@ -27,6 +27,8 @@ if TYPE_CHECKING:
   from mjlab.entity import Entity
   from mjlab.envs import ManagerBasedRlEnv
   from mjlab.viewer.debug_visualizer import DebugVisualizer
+
+  from cwi.env.random_reference import RandomUpperTargets
 
 LOCO_COMMAND = "loco"
 HEAD_COMMAND = "head"
@@ -341,7 +343,17 @@ class UpperReferenceCommand(CommandTerm):
       )
     self.sampler = AdaptiveFrameSampler(self.reference.clip_offsets, fps, device=self.device)
     self.frame = self.sampler.sample(self.num_envs, adaptive=False)
-    self.ref: dict[str, torch.Tensor] = self.reference.frames(self.frame)
+    self.random_targets: RandomUpperTargets | None = None
+    if cfg.source == "random_joints":
+      from cwi.env.random_reference import RandomUpperTargets
+
+      robot: Entity = env.scene["robot"]
+      ids, _ = robot.find_joints(get_robot(cfg.robot).upper_joints, preserve_order=True)
+      limits = robot.data.soft_joint_pos_limits[0, ids]
+      self.random_targets = RandomUpperTargets(
+        cfg.robot, limits, env.step_dt, self.num_envs, self.device
+      )
+    self.ref: dict[str, torch.Tensor] = self._frames()
     self.writer = (
       DataResetWriter(env, cfg.robot, self.dataset, cfg.reset) if cfg.reset is not None else None
     )
@@ -398,9 +410,17 @@ class UpperReferenceCommand(CommandTerm):
   def _update_metrics(self) -> None:
     pass
 
+  def _frames(self) -> dict[str, torch.Tensor]:
+    """The reference of every env now: its M_u frame, or its random joint targets' FK."""
+    if self.random_targets is not None:
+      return self.random_targets.frames()
+    return self.reference.frames(self.frame)
+
   def _resample_command(self, env_ids: torch.Tensor) -> None:
     self.frame[env_ids] = self.sampler.sample(len(env_ids), adaptive=self.cfg.adaptive)
-    self.ref = self.reference.frames(self.frame)
+    if self.random_targets is not None:
+      self.random_targets.reset(env_ids)
+    self.ref = self._frames()
 
   def _update_command(self, env_ids: torch.Tensor | None) -> None:
     if env_ids is None:
@@ -415,7 +435,9 @@ class UpperReferenceCommand(CommandTerm):
         self.frame[ids] = self.sampler.sample(len(ids), adaptive=self.cfg.adaptive)
       if self.cfg.adaptive:
         self.sampler.step()
-    self.ref = self.reference.frames(self.frame)
+      if self.random_targets is not None:
+        self.random_targets.advance(running)
+    self.ref = self._frames()
 
   # Viewer controls.
 
@@ -486,7 +508,7 @@ class UpperReferenceCommand(CommandTerm):
       frame = int(self.reference.clip_offsets[c.clip])
     if frame != int(self.frame[env_idx]):
       self.frame[env_idx] = frame
-      self.ref = self.reference.frames(self.frame)
+      self.ref = self._frames()
 
   def _debug_vis_impl(self, visualizer: DebugVisualizer) -> None:
     """Spheres at the reference hand keypoints and (smaller) K_u link positions, placed with the
@@ -542,6 +564,10 @@ class UpperReferenceCommandCfg(CommandTermCfg):
   """Adaptive start frames (failure-weighted bins); False draws uniformly over all frames."""
   reset: DataResetCfg | None = field(default_factory=DataResetCfg)
   """How episodes start from the data; None leaves the robot where the reset events put it."""
+  source: Literal["m_u", "random_joints"] = "m_u"
+  """m_u: references from the library (CWI); random_joints: uniform joint targets re-drawn every
+  second and interpolated, with their FK as the rest of the reference (the w/o AMASS-up
+  ablation; M_u is still loaded, for its keypoint layout and the reset writer's clip index)."""
   # Only resets draw a start frame; clip ends are handled per step.
   resampling_time_range: tuple[float, float] = (1.0e9, 1.0e9)
 

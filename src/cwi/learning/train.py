@@ -66,6 +66,8 @@ class TrainOptions:
   """Student only: lambda(it) of the BC term; None keeps the task's (1.0 -> 0.1 over 1000 its)."""
   init_critic_from_teacher: bool = True
   num_steps_per_env: int = 24
+  upper_reference: Literal["m_u", "random_joints"] = "m_u"
+  """Training references of the upper body: M_u (CWI) or random joint targets (w/o AMASS-up)."""
   randomization: bool = True
 
 
@@ -150,6 +152,7 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
       randomization=RandomizationCfg(enabled=False),
     )
     env_cfg.seed = options.seed
+  env_cfg.commands["upper"].source = options.upper_reference
   train_cfg = agent_cfg(options)
   stamp = datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
   run_dir = Path(options.log_root).resolve() / train_cfg["experiment_name"]

@@ -9,7 +9,7 @@ Supported trees: one free joint on the root body, at most one hinge joint on eve
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import mujoco
 import numpy as np
@@ -126,6 +126,26 @@ class RobotKinematics:
       offset += len(level)
     raise AssertionError(body)
 
+  def to(self, device: str | torch.device) -> RobotKinematics:
+    """Move every tensor (levels, order, limits) to `device`, in place; returns self."""
+
+    def move(level: _Level) -> _Level:
+      return replace(
+        level,
+        **{
+          f.name: getattr(level, f.name).to(device)
+          for f in fields(level)
+          if isinstance(getattr(level, f.name), torch.Tensor)
+        },
+      )
+
+    self._levels = [move(level) for level in self._levels]
+    self._order = self._order.to(device)
+    for name in ("joint_lower", "joint_upper", "joint_body", "joint_axis", "joint_anchor"):
+      setattr(self, name, getattr(self, name).to(device))
+    self.ancestor_mask = self.ancestor_mask.to(device)
+    return self
+
   @property
   def num_joints(self) -> int:
     return len(self.joint_names)
@@ -146,7 +166,7 @@ class RobotKinematics:
     pos_levels = [root_pos[:, None]]
     rot_levels = [root_rot[:, None]]
     n = q.shape[0]
-    eye = torch.eye(3, dtype=q.dtype)
+    eye = torch.eye(3, dtype=q.dtype, device=q.device)
     for level in self._levels:
       parent_pos = pos_levels[-1][:, level.parent_slots]
       parent_rot = rot_levels[-1][:, level.parent_slots]
