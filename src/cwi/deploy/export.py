@@ -47,7 +47,7 @@ def export_policy(options: ExportOptions, log: Callable[[str], None] = print) ->
   from cwi.env.commands import UPPER_COMMAND
   from cwi.env.grouped import CwiRlEnv
   from cwi.env.tasks import parse_task_id
-  from cwi.evaluation.protocol import provenance, task_of_checkpoint
+  from cwi.evaluation.protocol import task_of_checkpoint
   from cwi.learning.build import load_actor
   from cwi.robots import get_robot
 
@@ -81,7 +81,7 @@ def export_policy(options: ExportOptions, log: Callable[[str], None] = print) ->
   max_error = check_onnx(onnx_bytes, actor, layout["size"])
   out = Path(options.out) if options.out else checkpoint.parent
   onnx_path, meta_path = out / f"{options.name}.onnx", out / f"{options.name}.json"
-  meta = metadata(robot, task, group, layout, step_dt, checkpoint, provenance, max_error)
+  meta = metadata(robot, task, layout, step_dt, checkpoint, max_error)
   meta["onnx"] = {"file": onnx_path.name, "input": "obs", "output": "actions"}
   write_file_atomic(onnx_path, onnx_bytes)
   write_json(meta_path, meta)
@@ -151,15 +151,9 @@ def check_onnx(onnx_bytes: bytes, actor, obs_size: int, samples: int = 16) -> fl
 
 
 def metadata(
-  robot: str,
-  task: str,
-  group: str,
-  layout: dict,
-  step_dt: float,
-  checkpoint: Path,
-  provenance: Callable[[Path], dict],
-  max_error: float,
+  robot: str, task: str, layout: dict, step_dt: float, checkpoint: Path, max_error: float
 ) -> dict:
+  from cwi.evaluation.protocol import provenance
   from cwi.robots import get_robot
 
   spec = get_robot(robot)

@@ -39,10 +39,10 @@ class EvalOptions:
 
 
 def task_of_checkpoint(checkpoint: Path) -> str:
-  """The task a `cwi train` checkpoint belongs to (its run's summary.json or params)."""
-  for meta in (checkpoint.parent / "summary.json",):
-    if meta.is_file():
-      return json.loads(meta.read_text())["task"]
+  """The task a `cwi train` checkpoint belongs to (its run's summary.json)."""
+  meta = checkpoint.parent / "summary.json"
+  if meta.is_file():
+    return json.loads(meta.read_text())["task"]
   raise ValueError(
     f"{checkpoint}: no summary.json next to it to say which task it was trained on; "
     "pass --task (e.g. Cwi-Student-Oli)"
@@ -181,11 +181,12 @@ def rollout(env, policy, steps: int) -> dict[str, np.ndarray]:
 
 
 def _ids(base) -> dict[str, list[int]]:
+  from cwi.env.commands import UPPER_COMMAND
   from cwi.robots import get_robot
   from cwi.robots.spec import UPPER_KEY_ROLES
 
   robot = base.scene["robot"]
-  spec = get_robot(base.command_manager.get_term("upper").cfg.robot)
+  spec = get_robot(base.command_manager.get_term(UPPER_COMMAND).cfg.robot)
   keys = [spec.upper_key_bodies[r] for r in UPPER_KEY_ROLES]
   bodies, _ = robot.find_bodies(keys, preserve_order=True)
   sites, _ = robot.find_sites([f.site for f in spec.hand_frames], preserve_order=True)

@@ -13,7 +13,6 @@ in each mini-batch, A = sum_i w_i A_i in the clipped surrogate, one (clipped) va
 from __future__ import annotations
 
 from collections.abc import Callable
-from itertools import chain
 from typing import Any
 
 import torch
@@ -280,21 +279,6 @@ class MultiCriticPPO(PPO):
     if self.amp is not None and "amp_state_dict" in loaded_dict and wants_amp:
       self.amp.load_state_dict(loaded_dict["amp_state_dict"])
     return out
-
-  def reduce_parameters(self) -> None:
-    # rsl_rl's version, over actor and critic (the discriminators are reduced by their own
-    # update; the teacher is frozen).
-    params = [
-      p for p in chain(self.actor.parameters(), self.critic.parameters()) if p.grad is not None
-    ]
-    grads = torch.cat([p.grad.view(-1) for p in params])
-    torch.distributed.all_reduce(grads, op=torch.distributed.ReduceOp.SUM)
-    grads /= self.gpu_world_size
-    offset = 0
-    for p in params:
-      n = p.numel()
-      p.grad.data.copy_(grads[offset : offset + n].view_as(p.grad.data))
-      offset += n
 
   # Construction (rsl_rl's runner calls this with the env's first observations).
 

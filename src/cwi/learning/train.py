@@ -21,11 +21,13 @@ from typing import Literal
 
 import torch
 from mjlab.rl import MjlabOnPolicyRunner, RslRlVecEnvWrapper
-from mjlab.tasks.registry import load_env_cfg, load_rl_cfg
+from mjlab.tasks.registry import load_rl_cfg
 from mjlab.utils.os import dump_yaml
 
+from cwi.env.cfg import make_env_cfg
 from cwi.env.grouped import CwiRlEnv
-from cwi.env.tasks import task_id
+from cwi.env.randomization import RandomizationCfg
+from cwi.env.tasks import parse_task_id, task_id
 from cwi.files import write_json
 from cwi.learning.bc import BcSchedule
 from cwi.learning.build import TEACHER_ACTOR_CFG
@@ -135,23 +137,14 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
     if path is not None and not Path(path).is_file():
       raise FileNotFoundError(f"{what}: checkpoint {path} does not exist")
   task = task_of(options)
-  env_cfg = load_env_cfg(task)
-  env_cfg.scene.num_envs = options.num_envs
+  # The registered task's cfg (make_env_cfg), at these options' size, data and randomisation.
+  env_cfg = make_env_cfg(
+    *parse_task_id(task),
+    options.dataset,
+    options.num_envs,
+    randomization=RandomizationCfg(enabled=options.randomization),
+  )
   env_cfg.seed = options.seed
-  env_cfg.commands["upper"].dataset = options.dataset
-  if not options.randomization:
-    from cwi.env.cfg import make_env_cfg
-    from cwi.env.randomization import RandomizationCfg
-
-    variant = "teacher" if options.stage == "teacher" else STUDENT_TASK_VARIANT[options.variant]
-    env_cfg = make_env_cfg(
-      options.robot,
-      variant,
-      options.dataset,
-      options.num_envs,
-      randomization=RandomizationCfg(enabled=False),
-    )
-    env_cfg.seed = options.seed
   env_cfg.commands["upper"].source = options.upper_reference
   train_cfg = agent_cfg(options)
   stamp = datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
