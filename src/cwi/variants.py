@@ -7,6 +7,7 @@ their own training structure and are listed here with what they need, not yet ru
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -28,6 +29,12 @@ class Method:
   """For a method not implemented yet: what it needs."""
   locomotion_comparable: bool = True
   """False for no-distill (the paper marks its locomotion metrics as not comparable)."""
+  configure_env: Callable[[Any, str, bool], None] | None = None
+  """`(env_cfg, stage, training)`: the method's changes to the task's env cfg, in place; called by
+  `cwi train` (training=True) and by `cwi eval` (training=False: the same actions and observations,
+  the shared evaluation protocol otherwise)."""
+  configure_agent: Callable[[dict, str], None] | None = None
+  """`(runner_cfg, stage)`: the method's changes to the runner's dict cfg, in place."""
 
 
 METHODS: dict[str, Method] = {
@@ -94,6 +101,20 @@ def method(name: str) -> Method:
   if not m.implemented:
     raise NotImplementedError(f"method '{name}' is not implemented yet: it needs {m.missing}")
   return m
+
+
+def configure_env(name: str, env_cfg: Any, stage: str, training: bool) -> None:
+  """Method `name`'s env changes for `stage`, if it has any."""
+  hook = method(name).configure_env
+  if hook is not None:
+    hook(env_cfg, stage, training)
+
+
+def configure_agent(name: str, runner_cfg: dict, stage: str) -> None:
+  """Method `name`'s learner changes for `stage`, if it has any."""
+  hook = method(name).configure_agent
+  if hook is not None:
+    hook(runner_cfg, stage)
 
 
 def stage_options(name: str, options: TrainOptions) -> TrainOptions:

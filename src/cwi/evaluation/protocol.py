@@ -49,6 +49,15 @@ def task_of_checkpoint(checkpoint: Path) -> str:
   )
 
 
+def method_of_checkpoint(checkpoint: Path) -> str:
+  """The method (`cwi.variants`) a `cwi train` checkpoint was trained with; "cwi" when its run
+  has no summary.json (a checkpoint from mjlab's own train)."""
+  meta = checkpoint.parent / "summary.json"
+  if meta.is_file():
+    return json.loads(meta.read_text()).get("options", {}).get("method", "cwi")
+  return "cwi"
+
+
 def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
   from mjlab.rl import RslRlVecEnvWrapper
   from mjlab.tasks.registry import load_rl_cfg
@@ -61,6 +70,7 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
   from cwi.env.tasks import parse_task_id
   from cwi.evaluation import metrics
   from cwi.learning.build import load_actor
+  from cwi.variants import configure_env
 
   checkpoint = Path(options.checkpoint)
   if not checkpoint.is_file():
@@ -82,6 +92,8 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
   cfg.commands[UPPER_COMMAND].split = "eval"
   # One goal per episode, so each episode is scored against one curated clip kind.
   cfg.commands[LOCO_COMMAND].resampling_time_range = (1.0e9, 1.0e9)
+  # The method's own actions / observations (a baseline's); the protocol above stays shared.
+  configure_env(method_of_checkpoint(checkpoint), cfg, _stage_of(variant), training=False)
   env = RslRlVecEnvWrapper(CwiRlEnv(cfg, device=options.device))
   try:
     base = env.unwrapped
@@ -124,6 +136,10 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
   log(format_table(result))
   log(f"written: {out}")
   return result
+
+
+def _stage_of(variant: str) -> str:
+  return "teacher" if variant == "teacher" else "student"
 
 
 def rollout(env, policy, steps: int) -> dict[str, np.ndarray]:

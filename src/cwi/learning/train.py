@@ -126,7 +126,7 @@ def agent_cfg(options: TrainOptions) -> dict:
 
 
 def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> TrainResult:
-  from cwi.variants import stage_options
+  from cwi.variants import configure_agent, configure_env, stage_options
 
   options = stage_options(options.method, options)
   if options.method != "cwi" and not options.run_name:
@@ -146,7 +146,9 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
   )
   env_cfg.seed = options.seed
   env_cfg.commands["upper"].source = options.upper_reference
+  configure_env(options.method, env_cfg, options.stage, training=True)
   train_cfg = agent_cfg(options)
+  configure_agent(options.method, train_cfg, options.stage)
   stamp = datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
   run_dir = Path(options.log_root).resolve() / train_cfg["experiment_name"]
   run_dir = run_dir / (f"{stamp}_{options.run_name}" if options.run_name else stamp)
