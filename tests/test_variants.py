@@ -31,10 +31,20 @@ def test_ablations_change_one_switch_each() -> None:
   assert not METHODS["no-distill"].locomotion_comparable
 
 
+def test_falcon_is_one_dual_agent_stage_without_amp() -> None:
+  falcon = method("falcon")
+  assert not falcon.two_stage
+  options = stage_options("falcon", TrainOptions(stage="student"))
+  assert (options.distillation, options.amp) == ("rl", "none")
+  cfg = {"algorithm": {"class_name": "cwi.learning.mc_ppo:MultiCriticPPO"}}
+  falcon.configure_agent(cfg, "student")
+  assert cfg["algorithm"]["class_name"] == "cwi.learning.dual_agent:DualAgentPPO"
+
+
 def test_single_stage_and_missing_methods_are_refused_by_name() -> None:
   with pytest.raises(ValueError, match="no teacher stage"):
     stage_options("no-distill", TrainOptions(stage="teacher"))
-  for name in ("hover", "falcon", "homie"):
+  for name in (n for n, m in METHODS.items() if not m.implemented):
     with pytest.raises(NotImplementedError, match=name):
       method(name)
   with pytest.raises(ValueError, match="known: cwi"):

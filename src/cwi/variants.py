@@ -37,6 +37,13 @@ class Method:
   """`(runner_cfg, stage)`: the method's changes to the runner's dict cfg, in place."""
 
 
+DUAL_AGENT_PPO = "cwi.learning.dual_agent:DualAgentPPO"
+
+
+def _use_learner(runner_cfg: dict, class_name: str) -> None:
+  runner_cfg["algorithm"]["class_name"] = class_name
+
+
 METHODS: dict[str, Method] = {
   m.name: m
   for m in (
@@ -80,9 +87,12 @@ METHODS: dict[str, Method] = {
     ),
     Method(
       "falcon",
-      "FALCON*: two PPO agents (lower / upper body) trained jointly",
-      implemented=False,
-      missing="a dual-agent learner with per-body-part actions and critics",
+      "FALCON*: two PPO agents (lower / upper body) trained jointly, single stage",
+      # Both agents on the deployable interface (proprioceptive history, both goals), privileged
+      # critics; FALCON has no style prior (no AMP) and its force curriculum is left out.
+      student={"distillation": "rl", "amp": "none"},
+      two_stage=False,
+      configure_agent=lambda cfg, stage: _use_learner(cfg, DUAL_AGENT_PPO),
     ),
     Method(
       "homie",

@@ -63,17 +63,23 @@ class TwoGoalEnv:
     return self.get_observations(), groups.sum(-1), time_outs.long(), extras
 
 
-def _runner(env: TwoGoalEnv, single_critic: bool) -> OnPolicyRunner:
+def _runner_cfg(env: TwoGoalEnv, single_critic: bool, groups: tuple[str, ...] = ("x", "y")) -> dict:
+  """The CWI learner's runner dict for the toy task (small MLPs, no AMP)."""
+  del env
   cfg = cwi_runner_cfg("policy", "toy")
   cfg.obs_groups = {"actor": ("policy",), "critic": ("policy",)}
   cfg.actor.hidden_dims = cfg.critic.hidden_dims = (32, 32)
   cfg.num_steps_per_env = 16
   alg = cfg.algorithm
-  alg.reward_groups = ("x", "y")
+  alg.reward_groups = groups
   alg.single_critic = single_critic
   alg.amp.mode = "none"
   alg.learning_rate = 3e-3
-  return OnPolicyRunner(env, _train_dict(cfg), log_dir=None, device="cpu")
+  return _train_dict(cfg)
+
+
+def _runner(env: TwoGoalEnv, single_critic: bool) -> OnPolicyRunner:
+  return OnPolicyRunner(env, _runner_cfg(env, single_critic), log_dir=None, device="cpu")
 
 
 def _train_dict(cfg) -> dict:

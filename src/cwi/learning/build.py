@@ -32,7 +32,14 @@ TEACHER_ACTOR_CFG = "cwi_actor_cfg"
 """Checkpoint `infos` key holding the actor's model cfg, so a student can rebuild its teacher."""
 
 
-def build_multi_critic_ppo(obs: TensorDict, env: VecEnv, cfg: dict, device: str) -> MultiCriticPPO:
+def build_multi_critic_ppo(
+  obs: TensorDict,
+  env: VecEnv,
+  cfg: dict,
+  device: str,
+  algorithm_class: type[MultiCriticPPO] = MultiCriticPPO,
+  **algorithm_kwargs: Any,
+) -> MultiCriticPPO:
   # rsl_rl's runner and logger read these back from the cfg (PPO resolves them to None when off).
   cfg["algorithm"]["rnd_cfg"] = None
   cfg["algorithm"]["symmetry_cfg"] = None
@@ -67,7 +74,7 @@ def build_multi_critic_ppo(obs: TensorDict, env: VecEnv, cfg: dict, device: str)
       raise ValueError("algorithm.teacher_checkpoint is set but algorithm.bc is None")
     bc = BcSchedule(**cwi["bc"])
   amp_cfg = cwi.get("amp") or {}
-  return MultiCriticPPO(
+  return algorithm_class(
     actor,
     critic,
     storage,
@@ -86,7 +93,29 @@ def build_multi_critic_ppo(obs: TensorDict, env: VecEnv, cfg: dict, device: str)
     device=device,
     multi_gpu_cfg=cfg.get("multi_gpu"),
     **alg_cfg,
+    **algorithm_kwargs,
   )
+
+
+def build_dual_agent_ppo(obs: TensorDict, env: VecEnv, cfg: dict, device: str) -> MultiCriticPPO:
+  """FALCON*'s learner (`cwi.learning.dual_agent`): the runner cfg's actor and critic become
+  split models, one part per agent, so the run's checkpoints carry the split and `load_actor`
+  rebuilds it. The lower agent's actions are the robot's lower joints (first in CWI's action
+  order); `algorithm.num_lower_actions` sets their number for an env without a CWI robot."""
+  from cwi.env.commands import UPPER_COMMAND
+  from cwi.env.rewards import REWARD_GROUPS
+  from cwi.learning.dual_agent import DualAgentPPO, SplitMLPModel, agents_for
+  from cwi.robots import get_robot
+
+  num_lower = cfg["algorithm"].pop("num_lower_actions", None)
+  if num_lower is None:
+    num_lower = len(get_robot(env.unwrapped.cfg.commands[UPPER_COMMAND].robot).lower_joints)
+  groups = tuple(cfg["algorithm"].get("reward_groups") or REWARD_GROUPS)
+  agents = agents_for(num_lower, env.num_actions, groups)
+  split_model = f"{SplitMLPModel.__module__}:{SplitMLPModel.__name__}"
+  for key, parts in (("actor", [a.actions for a in agents]), ("critic", [a.heads for a in agents])):
+    cfg[key] = {**cfg[key], "class_name": split_model, "parts": [list(p) for p in parts]}
+  return build_multi_critic_ppo(obs, env, cfg, device, algorithm_class=DualAgentPPO, agents=agents)
 
 
 def _reward_split(env: Any, groups: tuple[str, ...], device: str):

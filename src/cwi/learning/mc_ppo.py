@@ -37,6 +37,13 @@ AMP_COND_OBS = "amp_cond"
 TEACHER_OBS_SET = "teacher"
 
 
+def clipped_surrogate(advantages: torch.Tensor, ratio: torch.Tensor, clip: float) -> torch.Tensor:
+  """PPO's clipped surrogate loss, mean over the batch."""
+  return torch.max(
+    -advantages * ratio, -advantages * torch.clamp(ratio, 1.0 - clip, 1.0 + clip)
+  ).mean()
+
+
 class MultiCriticPPO(PPO):
   """rsl_rl's PPO with one value head per reward group, an AMP style reward and optional BC.
 
@@ -174,18 +181,12 @@ class MultiCriticPPO(PPO):
     updates = 0
     for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
       self.actor(batch.observations, stochastic_output=True)
-      log_prob = self.actor.get_output_log_prob(batch.actions)
       values = self.critic(batch.observations)
       params = self.actor.output_distribution_params
       entropy = self.actor.output_entropy
       self._adapt_learning_rate(batch.old_distribution_params, params)
 
-      advantages = combine_advantages(normalize_per_group(batch.advantages), self.advantage_weights)
-      ratio = torch.exp(log_prob - batch.old_actions_log_prob.squeeze(-1))
-      surrogate = torch.max(
-        -advantages * ratio,
-        -advantages * torch.clamp(ratio, 1.0 - self.clip_param, 1.0 + self.clip_param),
-      ).mean()
+      surrogate = self._surrogate_loss(batch, normalize_per_group(batch.advantages))
       value_losses = self._value_losses(values, batch.values, batch.returns)
       value_loss = value_losses.sum()
       loss = self.rl_coef * (
@@ -206,8 +207,7 @@ class MultiCriticPPO(PPO):
       loss.backward()
       if self.is_multi_gpu:
         self.reduce_parameters()
-      nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
-      nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+      self._clip_gradients()
       self.optimizer.step()
       for k, v in terms.items():
         sums[k] = sums[k] + v.detach() if k in sums else v.detach()
@@ -226,6 +226,19 @@ class MultiCriticPPO(PPO):
     self.storage.clear()
     self.iteration += 1
     return out
+
+  def _surrogate_loss(self, batch: Any, advantages: torch.Tensor) -> torch.Tensor:
+    """PPO's clipped surrogate on A = sum_i w_i A_i; `advantages` (B, heads) are normalised per
+    group. Called after the actor's forward pass on the mini-batch."""
+    log_prob = self.actor.get_output_log_prob(batch.actions)
+    ratio = torch.exp(log_prob - batch.old_actions_log_prob.squeeze(-1))
+    return clipped_surrogate(
+      combine_advantages(advantages, self.advantage_weights), ratio, self.clip_param
+    )
+
+  def _clip_gradients(self) -> None:
+    nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+    nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
 
   def _head_names(self) -> tuple[str, ...]:
     return ("sum",) if self.single_critic else self.reward_groups
