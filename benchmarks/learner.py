@@ -13,11 +13,12 @@ and batch size), with the Oli teacher's observation sizes, `rsl_rl.models.MLPMod
 `AmpStyle`'s replay buffers are pre-filled to capacity and its expert samplers return random
 (n, 4, 82) windows. Configurations: `teacher` (PPO + D_walk + D_squat), `student` (the same plus BC
 toward a frozen random teacher MLP, teacher actions in the storage), `ppo` (teacher sizes, AMP
-"none", the reference) and `rsl_rl` (stock `rsl_rl.algorithms.PPO` with one value head on the same
-models and storage sizes: what mjlab's baseline task trains with). Timed: `compute_returns` +
-`update()` over `--repeats` updates after `--warmup` (cuda synchronised); `amp.update` is wrapped
-to time the AMP part separately, so ppo = update - amp. The storage is filled once: `update()`
-only rewinds its write cursor.
+"none", the reference), `rsl_rl` (stock `rsl_rl.algorithms.PPO` with one value head on the same
+models and storage sizes: what mjlab's baseline task trains with) and `dual` (FALCON*'s
+`DualAgentPPO`: two actor and two critic MLPs of the same sizes, AMP "none"; compare with `ppo`).
+Timed: `compute_returns` + `update()` over `--repeats` updates after `--warmup` (cuda
+synchronised); `amp.update` is wrapped to time the AMP part separately, so ppo = update - amp.
+The storage is filled once: `update()` only rewinds its write cursor.
 
 `--iteration-share` runs `run_training` (teacher, dual AMP) for a few iterations and reads rsl_rl's
 collection / learning times per iteration (the values its logger prints as "Collection time" and
@@ -52,7 +53,9 @@ OBS_DIMS = {"teacher": 295, "critic": 295, "amp": 328, "amp_cond": 1}
 STUDENT_DIM = 1014
 """The Oli student's `student` group (the student task has it on top of OBS_DIMS)."""
 AMP_WINDOW = (4, 82)
-CONFIGS = ("teacher", "student", "ppo", "rsl_rl")
+CONFIGS = ("teacher", "student", "ppo", "rsl_rl", "dual")
+NUM_LOWER_ACTIONS = 12
+"""Oli's leg joints: FALCON*'s lower agent's action slice (`dual`)."""
 TARGET_SHARE = 0.2
 """Learning may take at most this share of an iteration (4096 envs, GPU)."""
 
@@ -82,7 +85,7 @@ def _cfg(config: str) -> dict:
   cfg["obs_groups"] = {k: list(v) for k, v in cfg["obs_groups"].items()}
   for key in ("actor", "critic"):  # as MjlabOnPolicyRunner strips them before building
     cfg[key] = without_unset_options(cfg[key])
-  if config in ("ppo", "rsl_rl"):
+  if config in ("ppo", "rsl_rl", "dual"):
     cfg["algorithm"]["amp"]["mode"] = "none"
   return cfg
 
@@ -100,9 +103,12 @@ def _ppo_kwargs(cfg: dict) -> dict:
 def _model(obs, obs_groups: dict, obs_set: str, model_cfg: dict, out: int, device: str):
   from rsl_rl.models import MLPModel
 
+  from cwi.learning.dual_agent import SplitMLPModel
+
   kw = copy.deepcopy(model_cfg)
   kw.pop("class_name", None)
-  return MLPModel(obs, obs_groups, obs_set, out, **kw).to(device)
+  cls = SplitMLPModel if "parts" in kw else MLPModel
+  return cls(obs, obs_groups, obs_set, out, **kw).to(device)
 
 
 def _amp(amp_cfg: dict, device: str, gen: torch.Generator):
@@ -150,6 +156,13 @@ def build(config: str, num_envs: int, num_steps: int, device: str, seed: int = 0
   stock = config == "rsl_rl"
   groups = tuple(cfg["algorithm"]["reward_groups"])
   heads = 1 if stock else len(groups)
+  agents = None
+  if config == "dual":
+    from cwi.learning.dual_agent import agents_for
+
+    agents = agents_for(NUM_LOWER_ACTIONS, NUM_ACTIONS, groups)
+    cfg["actor"]["parts"] = [list(a.actions) for a in agents]
+    cfg["critic"]["parts"] = [list(a.heads) for a in agents]
   actor = _model(obs, cfg["obs_groups"], "actor", cfg["actor"], NUM_ACTIONS, device)
   critic = _model(obs, cfg["obs_groups"], "critic", cfg["critic"], heads, device)
   if stock:
@@ -167,7 +180,12 @@ def build(config: str, num_envs: int, num_steps: int, device: str, seed: int = 0
       num_envs, num_steps, obs, [NUM_ACTIONS], heads, with_teacher_actions=distill, device=device
     )
     amp_cfg = cfg["algorithm"]["amp"]
-    alg = MultiCriticPPO(
+    algorithm_class, extra = MultiCriticPPO, {}
+    if agents is not None:
+      from cwi.learning.dual_agent import DualAgentPPO
+
+      algorithm_class, extra = DualAgentPPO, {"agents": agents}
+    alg = algorithm_class(
       actor,
       critic,
       storage,
@@ -180,6 +198,7 @@ def build(config: str, num_envs: int, num_steps: int, device: str, seed: int = 0
       bc=bc,
       device=device,
       **_ppo_kwargs(cfg),
+      **extra,
     )
   alg.train_mode()
   with torch.inference_mode():
