@@ -2,8 +2,11 @@
 same protocol, and write the study (`cwi compare`). On a GPU with a few thousand iterations this
 is the paper's study; on the CPU with small `--iterations` it is a smoke run of the whole chain.
 
-Each method trains its teacher (if it has one) and its deployable student; the student is what is
-evaluated (the paper compares deployable policies). A method that fails is reported and the others
+Each method trains its teacher (if it has one) and its student; the student is what is evaluated
+(the paper compares deployable policies). The students take the paper's interface of each study
+(Sec. IV): the comparison variant (hand keypoints plus the 17 upper joint references, the
+joint-driven baselines' interface) in the comparison, the deployment variant (hand keypoints only)
+in the ablations. A method that fails is reported and the others
 go on; the study lists what failed.
 """
 
@@ -18,6 +21,8 @@ from cwi.files import write_json
 
 ABLATION_METHODS = ("cwi", "no-mc", "no-distill", "single-amp", "no-amp", "no-amass-up")
 COMPARISON_METHODS = ("cwi", "hover", "falcon", "homie")
+STUDENT_INTERFACE = {"ablation": "deploy", "comparison": "joint"}
+"""The student variant (`cwi train student --variant`) each study evaluates."""
 
 
 @dataclass
@@ -71,6 +76,7 @@ def run_experiment(options: ExperimentOptions, log: Callable[[str], None] = prin
         TrainOptions(
           stage="student",
           method=name,
+          variant=STUDENT_INTERFACE[options.study],
           teacher=str(teacher.checkpoint) if teacher else None,
           **common,
         ),
