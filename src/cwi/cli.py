@@ -17,6 +17,7 @@ warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=Fu
 
 from cwi.demo import DemoOptions  # noqa: E402
 from cwi.deploy.export import ExportOptions  # noqa: E402
+from cwi.deploy.sim2sim import Sim2simOptions  # noqa: E402
 from cwi.env.play import PlayOptions  # noqa: E402
 from cwi.evaluation.experiment import ExperimentOptions  # noqa: E402
 from cwi.evaluation.protocol import EvalOptions  # noqa: E402
@@ -484,6 +485,21 @@ class Export:
 
 
 @dataclass
+class Sim2sim:
+  """Run an exported policy in plain MuJoCo on the CPU (no mjlab or Warp in the loop): headless,
+  in a window or to video, commands from a script file, the keyboard or the teleop server;
+  writes a JSON log. Exits 1 when the robot fell (unless --continue-after-fall)."""
+
+  options: Annotated[Sim2simOptions, tyro.conf.OmitArgPrefixes]
+
+  def run(self) -> int:
+    from cwi.deploy.sim2sim import run_sim2sim
+
+    summary = run_sim2sim(self.options)
+    return 1 if summary["falls"] and not self.options.continue_after_fall else 0
+
+
+@dataclass
 class Experiment:
   """Train every method of a study (ablation: cwi, no-mc, no-distill, single-amp, no-amp,
   no-amass-up; comparison: cwi vs HOVER*, FALCON*, HOMIE*), evaluate each deployable student
@@ -513,7 +529,7 @@ class Demo:
     return 0
 
 
-# Top-level subcommands; later stages (train, eval, export, teleop) add theirs.
+# Top-level subcommands.
 COMMANDS: dict[str, type] = {
   "robots": Robots,
   "motion": Motion,
@@ -524,6 +540,7 @@ COMMANDS: dict[str, type] = {
   "eval": Eval,
   "compare": Compare,
   "export": Export,
+  "sim2sim": Sim2sim,
   "experiment": Experiment,
   "demo": Demo,
 }

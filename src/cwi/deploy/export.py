@@ -5,21 +5,23 @@ to the mean action (N, num_actions); the observation normaliser is inside the gr
 `<name>.json` says how to build that input and use the output: the observation terms in order
 with their sizes and history lengths, the joints in action order with PD gains, nominal pose,
 action scale and limits (q* = q0 + alpha * a), the control period, the command ranges, the robot
-and the checkpoint's provenance. The export is checked against torch with onnxruntime on random
-observations before anything is written; both files are written atomically.
+and the checkpoint's provenance. `<name>_scene/scene.xml` (plus its mesh assets) is the scene
+mjlab simulated: robot with its PD actuators, armature and IMU sensors, ground plane, and the
+solver options of training, so `cwi sim2sim` needs nothing but the export folder. The export is
+checked against torch with onnxruntime on random observations before anything is written; every
+file is written atomically.
 """
 
 from __future__ import annotations
 
 import io
 import math
-from collections.abc import Callable
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-
-import numpy as np
-import torch
-from tensordict import TensorDict
 
 from cwi.files import write_file_atomic, write_json
 
@@ -41,15 +43,18 @@ class ExportOptions:
 
 
 def export_policy(options: ExportOptions, log: Callable[[str], None] = print) -> dict:
+  # Heavy imports inside: deploy programs import this module's constants without torch or mjlab.
   from mjlab.tasks.registry import load_env_cfg, load_rl_cfg
+  from tensordict import TensorDict
 
   from cwi.env.cfg import ACTOR_GROUP
   from cwi.env.commands import UPPER_COMMAND
   from cwi.env.grouped import CwiRlEnv
   from cwi.env.tasks import parse_task_id
-  from cwi.evaluation.protocol import task_of_checkpoint
+  from cwi.evaluation.protocol import method_of_checkpoint, task_of_checkpoint
   from cwi.learning.build import load_actor
   from cwi.robots import get_robot
+  from cwi.variants import configure_env
 
   checkpoint = Path(options.checkpoint)
   if not checkpoint.is_file():
@@ -61,11 +66,15 @@ def export_policy(options: ExportOptions, log: Callable[[str], None] = print) ->
   cfg.scene.num_envs = 1
   # The layout does not depend on the data; a dataset is needed to build the env at all.
   cfg.commands[UPPER_COMMAND].dataset = options.dataset
+  # A baseline's own observation layout (HOVER*'s masked command), as `cwi eval` builds it.
+  stage = "teacher" if variant == "teacher" else "student"
+  configure_env(method_of_checkpoint(checkpoint), cfg, stage, training=False)
   env = CwiRlEnv(cfg, device="cpu")
   try:
     obs = env.observation_manager.compute()
     layout = observation_layout(env, group)
     step_dt = env.step_dt
+    scene = scene_spec(env)
   finally:
     env.close()
   obs_td = TensorDict(obs, batch_size=[1])
@@ -83,10 +92,14 @@ def export_policy(options: ExportOptions, log: Callable[[str], None] = print) ->
   onnx_path, meta_path = out / f"{options.name}.onnx", out / f"{options.name}.json"
   meta = metadata(robot, task, layout, step_dt, checkpoint, max_error)
   meta["onnx"] = {"file": onnx_path.name, "input": "obs", "output": "actions"}
+  scene_dir = f"{options.name}_scene"
+  meta["scene"] = {"mjcf": f"{scene_dir}/scene.xml", "entity_prefix": "robot/"}
   write_file_atomic(onnx_path, onnx_bytes)
+  write_scene(scene, out / scene_dir, robot_asset_dirs(robot))
   write_json(meta_path, meta)
   log(f"exported {task} ({layout['size']} inputs -> {meta['num_actions']} actions)")
-  log(f"  {onnx_path}\n  {meta_path}\n  onnxruntime vs torch: max |diff| {max_error:.2e}")
+  log(f"  {onnx_path}\n  {meta_path}\n  {out / meta['scene']['mjcf']}")
+  log(f"  onnxruntime vs torch: max |diff| {max_error:.2e}")
   return meta
 
 
@@ -98,23 +111,88 @@ def observation_layout(env, group: str) -> dict:
   terms, offset = [], 0
   for name, dim in zip(names, dims, strict=True):
     size = math.prod(dim)
-    history = manager.get_term_cfg(group, name).history_length or 1
-    terms.append(
-      {
-        "name": name,
-        "offset": offset,
-        "size": size,
-        "history": history,
-        "frame_size": size // history,
-        "order": "oldest first" if history > 1 else "current",
-      }
-    )
+    term_cfg = manager.get_term_cfg(group, name)
+    history = term_cfg.history_length or 1
+    term = {
+      "name": name,
+      "offset": offset,
+      "size": size,
+      "history": history,
+      "frame_size": size // history,
+      "order": "oldest first" if history > 1 else "current",
+    }
+    if "sensor_name" in term_cfg.params:  # The MuJoCo sensor a deploy program reads it from.
+      term["sensor"] = term_cfg.params["sensor_name"]
+    terms.append(term)
     offset += size
   return {"group": group, "size": offset, "terms": terms}
 
 
+SOLVER_OPTIONS = (
+  "timestep", "integrator", "cone", "impratio", "gravity", "iterations", "tolerance",
+  "ls_iterations", "ls_tolerance", "ccd_iterations", "jacobian", "solver", "disableflags",
+  "enableflags",
+)  # fmt: skip
+
+
+def scene_spec(env):
+  """A copy of the env's scene spec (one env) carrying the options mjlab applies only to the
+  compiled model (timestep, solver iterations, integrator, ...), so the XML simulates alike."""
+  spec = env.scene.spec.copy()
+  opt = env.sim.mj_model.opt
+  for name in SOLVER_OPTIONS:
+    setattr(spec.option, name, getattr(opt, name))
+  return spec
+
+
+def robot_asset_dirs(robot: str) -> list[Path]:
+  """Where the robot's MJCF finds its meshes: a spec loaded from a file keeps only the names."""
+  from cwi.robots import get_robot
+
+  spec = get_robot(robot).spec_fn()
+  base = Path(spec.modelfiledir or ".")
+  return [base / spec.meshdir, base / spec.texturedir, base]
+
+
+def write_scene(spec, folder: Path, asset_dirs: Sequence[Path] = ()) -> None:
+  """`folder/scene.xml` and its assets, replacing `folder` in one rename (a reader never sees a
+  scene half written, or one whose meshes belong to another export). mjlab's `export_spec`
+  writes the XML and the assets held in memory; files the robot's MJCF loaded from disk are
+  copied from `asset_dirs`."""
+  from mjlab.utils.spec import export_spec
+
+  folder.parent.mkdir(parents=True, exist_ok=True)
+  tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
+  try:
+    export_spec(spec, tmp)
+    for name in _referenced_files(tmp / "scene.xml"):
+      target = tmp / "assets" / name
+      if target.exists():
+        continue
+      found = next((d / name for d in asset_dirs if (d / name).is_file()), None)
+      if found is None:
+        raise FileNotFoundError(f"scene asset '{name}' not found in {[str(d) for d in asset_dirs]}")
+      target.parent.mkdir(parents=True, exist_ok=True)
+      shutil.copyfile(found, target)
+    tmp.chmod(0o755)
+    if folder.exists():
+      shutil.rmtree(folder)
+    os.replace(tmp, folder)
+  except BaseException:
+    shutil.rmtree(tmp, ignore_errors=True)
+    raise
+
+
+def _referenced_files(xml: Path) -> list[str]:
+  import xml.etree.ElementTree as ET
+
+  return sorted({e.get("file") for e in ET.parse(xml).getroot().iter() if e.get("file")})
+
+
 def to_onnx(actor) -> bytes:
   """The actor (normaliser, MLP, mean of its distribution) as an ONNX graph, batch size 1."""
+  import torch
+
   model = actor.as_onnx(verbose=False).to("cpu").eval()
   buffer = io.BytesIO()
   torch.onnx.export(
@@ -133,7 +211,9 @@ def to_onnx(actor) -> bytes:
 
 def check_onnx(onnx_bytes: bytes, actor, obs_size: int, samples: int = 16) -> float:
   """Largest |onnxruntime - torch| over random observations; raises above ONNX_TOLERANCE."""
+  import numpy as np
   import onnxruntime as ort
+  import torch
 
   session = ort.InferenceSession(onnx_bytes, providers=["CPUExecutionProvider"])
   model = actor.as_onnx(verbose=False).to("cpu").eval()
@@ -153,6 +233,7 @@ def check_onnx(onnx_bytes: bytes, actor, obs_size: int, samples: int = 16) -> fl
 def metadata(
   robot: str, task: str, layout: dict, step_dt: float, checkpoint: Path, max_error: float
 ) -> dict:
+  from cwi.env.cfg import FALL_HEIGHT_MARGIN_M, FALL_ORIENTATION_RAD
   from cwi.evaluation.protocol import provenance
   from cwi.robots import get_robot
 
@@ -169,6 +250,7 @@ def metadata(
       "upper": j.upper,
       "effort_limit": j.effort_limit,
       "velocity_limit": j.velocity_limit,
+      "armature": j.armature,
     }
     for j in spec.joints
   ]
@@ -185,6 +267,13 @@ def metadata(
     "physics_dt_s": spec.physics_dt,
     "decimation": spec.decimation,
     "command_ranges": spec.command_ranges.as_dict(),
+    "base_body": spec.base_body,
+    "initial_base_height_m": spec.standing_base_height,
+    "fall": {
+      # Training's fall termination (cwi.env.cfg), which sim2sim stops on.
+      "min_base_height_m": spec.feasible_base_height[0] - FALL_HEIGHT_MARGIN_M,
+      "max_tilt_rad": FALL_ORIENTATION_RAD,
+    },
     "hand_frames": [
       {"side": f.side, "site": f.site, "body": f.body, "keypoint_offsets": f.keypoint_offsets}
       for f in spec.hand_frames

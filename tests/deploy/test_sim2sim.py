@@ -1,0 +1,475 @@
+"""`cwi sim2sim` and its observation code (`cwi.deploy.observation`) against training.
+
+The equivalence tests run a real student (one RL iteration on the synthetic dataset, exported)
+in the mjlab env and rebuild, from the env's state copied into the exported plain-MuJoCo scene at
+every step, the observation and the physics; the rest checks the command script, the latency
+FIFOs, a headless run's log, video frames and the errors on bad input.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from cwi.deploy.commands import DeployCommand
+from cwi.deploy.observation import PROPRIO_NOISE, Fifo, Observation, SensorNoise
+from cwi.deploy.sim2sim import (
+  ScriptSource,
+  Sim2sim,
+  Sim2simOptions,
+  load_export,
+  load_scene,
+  make_renderer,
+  run_sim2sim,
+)
+
+OBS_ATOL = 1e-5
+"""The env computes in float32 (Warp), the port in float64 from the env's float32 state; the
+derived quantities (gyro, base orientation) differ by float32 rounding, ~1e-6 at most."""
+QPOS_ATOL, QVEL_ATOL = 1e-4, 1e-2
+"""Warp (float32) and C MuJoCo (float64) both step the same model with the same 10 solver
+iterations; over 10 policy steps (40 physics steps) they drift ~1e-6 rad / 1e-5 rad/s apart."""
+
+
+@pytest.fixture(scope="module")
+def student_export(tmp_path_factory, oli_dataset) -> Path:
+  """A one-iteration RL-only student (no teacher needed), exported with its scene."""
+  from cwi.deploy.export import ExportOptions, export_policy
+  from cwi.learning.train import TrainOptions, run_training
+
+  root = tmp_path_factory.mktemp("student")
+  run = run_training(
+    TrainOptions(
+      stage="student",
+      distillation="rl",
+      num_envs=4,
+      max_iterations=1,
+      num_steps_per_env=4,
+      dataset=str(oli_dataset),
+      log_root=str(root / "logs"),
+      save_interval=1,
+    ),
+    log=lambda _: None,
+  )
+  out = root / "export"
+  export_policy(
+    ExportOptions(checkpoint=str(run.checkpoint), out=str(out), dataset=str(oli_dataset)),
+    log=lambda _: None,
+  )
+  return out
+
+
+@pytest.fixture(scope="module")
+def student_env(oli_dataset):
+  """The student task's play env (no randomisation), one env on the CPU."""
+  from cwi.env.cfg import make_env_cfg
+  from cwi.env.grouped import CwiRlEnv
+
+  cfg = make_env_cfg("oli", "student", dataset=oli_dataset, num_envs=1, play=True)
+  env = CwiRlEnv(cfg, device="cpu")
+  yield env
+  env.close()
+
+
+def _copy_state(env, data: mujoco.MjData) -> None:
+  data.qpos[:] = env.sim.data.qpos[0].numpy()
+  data.qvel[:] = env.sim.data.qvel[0].numpy()
+
+
+def _env_command(env) -> DeployCommand:
+  from cwi.env.commands import HEAD_COMMAND, LOCO_COMMAND, UPPER_COMMAND
+
+  cm = env.command_manager
+  return DeployCommand(
+    loco=cm.get_command(LOCO_COMMAND)[0].numpy(),
+    head=cm.get_command(HEAD_COMMAND)[0].numpy(),
+    hand_keypoints=cm.get_term(UPPER_COMMAND).hand_keypoints[0].numpy(),
+  )
+
+
+def _same_layout(env, model: mujoco.MjModel) -> None:
+  ref = env.sim.mj_model
+  assert (model.nq, model.nv) == (ref.nq, ref.nv)
+  assert [model.joint(i).name for i in range(model.njnt)] == [
+    ref.joint(i).name for i in range(ref.njnt)
+  ]
+
+
+def test_observation_matches_training_step_by_step(student_export, student_env) -> None:
+  folder, meta = load_export(student_export)
+  model, _ = load_scene(folder, meta)
+  _same_layout(student_env, model)
+  data = mujoco.MjData(model)
+  port = Observation(meta, model)
+  session = ort.InferenceSession(str(folder / "policy.onnx"), providers=["CPUExecutionProvider"])
+  env = student_env
+  obs, _ = env.reset(seed=0)
+  compared = 0
+  for step in range(20):
+    _copy_state(env, data)
+    mujoco.mj_forward(model, data)
+    last_action = env.action_manager.action[0].numpy()
+    mine = port(data, _env_command(env), last_action)
+    theirs = obs["student"][0].numpy()
+    assert mine.shape == theirs.shape == (meta["observation"]["size"],)
+    for name, value in port.split(mine).items():
+      expected = port.split(theirs)[name]
+      err = np.abs(value - expected).max()
+      assert err < OBS_ATOL, f"step {step}, term {name}: max |diff| {err:.2e}"
+    actions = session.run(None, {"obs": theirs[None]})[0]
+    assert np.abs(session.run(None, {"obs": mine[None]})[0] - actions).max() < 1e-4
+    obs, *_ = env.step(torch.from_numpy(actions))
+    compared += 1
+    if int(env.episode_length_buf[0]) == 0:  # Auto-reset: the env's history starts again.
+      port.reset()
+  assert compared == 20
+
+
+def test_pd_and_physics_match_mjlab(student_export, student_env) -> None:
+  folder, meta = load_export(student_export)
+  model, _ = load_scene(folder, meta)
+  data = mujoco.MjData(model)
+  env = student_env
+  env.reset(seed=1)
+  _copy_state(env, data)
+  mujoco.mj_forward(model, data)
+  q0 = np.array([j["q0"] for j in meta["joints"]])
+  scale = np.array([j["action_scale"] for j in meta["joints"]])
+  effort = np.array([j["effort_limit"] for j in meta["joints"]])
+  ref = env.sim.mj_model
+  env_act = [ref.actuator(f"robot/{j['name']}").id for j in meta["joints"]]
+  rng = np.random.default_rng(0)
+  saturated = False
+  for step in range(10):
+    # Step 3 asks for far-off targets, so that the force limits clip (as mjlab's do).
+    a = rng.normal(0.0, 5.0 if step == 3 else 0.5, size=len(q0))
+    env.step(torch.from_numpy(a[None]).float())
+    assert int(env.episode_length_buf[0]) == step + 1, "the env reset; the comparison is over"
+    data.ctrl[:] = q0 + scale * a
+    for _ in range(meta["decimation"]):
+      mujoco.mj_step(model, data)
+    mujoco.mj_forward(model, data)  # mjlab's step ends with forward(): forces at the new state.
+    np.testing.assert_allclose(data.ctrl, env.sim.data.ctrl[0].numpy()[env_act], atol=1e-5)
+    force = env.sim.data.actuator_force[0].numpy()[env_act]
+    np.testing.assert_allclose(data.actuator_force, force, atol=1e-2 * effort.max())
+    saturated |= bool(np.any(np.isclose(np.abs(force), effort, rtol=1e-5)))
+    np.testing.assert_allclose(data.qpos, env.sim.data.qpos[0].numpy(), atol=QPOS_ATOL)
+    np.testing.assert_allclose(data.qvel, env.sim.data.qvel[0].numpy(), atol=QVEL_ATOL)
+  assert saturated, "no actuator reached its force limit: the clipping was not exercised"
+
+
+class EnvCommands:
+  """The env's current commands as a `CommandSource`."""
+
+  def __init__(self, env) -> None:
+    self.env = env
+
+  def command(self, t: float) -> DeployCommand:
+    return _env_command(self.env)
+
+  def close(self) -> None:
+    pass
+
+
+def test_sim2sim_loop_follows_mjlab_closed_loop(student_export, student_env) -> None:
+  """Sim2sim's own loop (forward, observe, act, step) and the env, each on its own state and
+  with the same policy, from the same start: they stay together."""
+  env = student_env
+  obs, _ = env.reset(seed=2)
+  sim = Sim2sim(Sim2simOptions(export=str(student_export)))
+  sim.source = EnvCommands(env)
+  _copy_state(env, sim.data)
+  session = sim.session
+  for step in range(10):
+    sim.step()
+    actions = session.run(None, {"obs": obs["student"][0].numpy()[None]})[0]
+    np.testing.assert_allclose(sim.last_action, actions[0], atol=1e-3, err_msg=f"step {step}")
+    obs, *_ = env.step(torch.from_numpy(actions))
+    assert int(env.episode_length_buf[0]) == step + 1, "the env reset; the comparison is over"
+    np.testing.assert_allclose(sim.data.qpos, env.sim.data.qpos[0].numpy(), atol=QPOS_ATOL)
+  sim.close()
+
+
+def test_noise_widths_are_trainings() -> None:
+  from cwi.env.randomization import PROPRIO_NOISE as TRAINING
+
+  assert PROPRIO_NOISE == TRAINING
+
+
+# Commands.
+
+
+def _nominal() -> DeployCommand:
+  return DeployCommand(
+    loco=[0.0, 0.0, 0.0, 0.8], head=[0.0, 0.0], hand_keypoints=np.arange(18) * 0.01
+  )
+
+
+def test_script_source_interpolates_and_holds(tmp_path) -> None:
+  script = tmp_path / "walk.yaml"
+  script.write_text(
+    "- {t: 0.0}\n"
+    "- {t: 1.0, v_x: 0.5, neck: 0.2}\n"
+    "- {t: 3.0, v_x: 0.5, yaw_rate: 1.0, height: 0.6, hands: [" + ", ".join(["0.1"] * 18) + "]}\n"
+    "- {t: 4.0, hands: nominal}\n"
+  )
+  source = ScriptSource(script, _nominal())
+  c = source.command(-1.0)
+  np.testing.assert_allclose(c.loco, [0.0, 0.0, 0.0, 0.8])
+  c = source.command(0.5)
+  np.testing.assert_allclose(c.loco, [0.25, 0.0, 0.0, 0.8])
+  np.testing.assert_allclose(c.head, [0.1, 0.1])
+  c = source.command(2.0)
+  np.testing.assert_allclose(c.loco, [0.5, 0.0, 0.5, 0.7])
+  np.testing.assert_allclose(c.hand_keypoints, 0.5 * (0.1 + np.arange(18) * 0.01))
+  c = source.command(10.0)
+  np.testing.assert_allclose(c.loco, [0.5, 0.0, 1.0, 0.6])
+  np.testing.assert_allclose(c.hand_keypoints, np.arange(18) * 0.01)
+  json_script = tmp_path / "stand.json"
+  json_script.write_text(json.dumps({"keyframes": [{"t": 0, "v_y": 0.1}]}))
+  np.testing.assert_allclose(ScriptSource(json_script, _nominal()).command(5).loco[1], 0.1)
+
+
+@pytest.mark.parametrize(
+  ("text", "message"),
+  [
+    ("- {t: 0}\n- {t: 1, speed: 1}\n", "entry 1: unknown field 'speed'"),
+    ("- {v_x: 1}\n", "entry 0: field 't' is missing"),
+    ("- {t: 1}\n- {t: 0.5}\n", "entry 1: field 't' must be >= 0"),
+    ("- {t: 0, hands: [1, 2]}\n", "entry 0: field 'hands': expected 18 numbers"),
+    ("- {t: 0, v_x: fast}\n", "entry 0: field 'v_x': expected a finite number"),
+    ("- {t: 0, neck: [0.1]}\n", "entry 0: field 'neck': expected 2 numbers"),
+    ("- 3\n", "entry 0: expected a mapping"),
+    ("t: 0\n", "expected a list of keyframes"),
+    ("[]\n", "no keyframes"),
+    ("- {t: 0\n", "cannot parse it"),
+  ],
+)
+def test_script_errors_name_file_entry_and_field(tmp_path, text, message) -> None:
+  script = tmp_path / "bad.yaml"
+  script.write_text(text)
+  with pytest.raises(ValueError, match=re.escape(message)) as err:
+    ScriptSource(script, _nominal())
+  assert str(script) in str(err.value)
+
+
+def test_missing_script_is_named(tmp_path) -> None:
+  with pytest.raises(FileNotFoundError, match=r"nope\.yaml"):
+    ScriptSource(tmp_path / "nope.yaml", _nominal())
+
+
+# Latency and noise.
+
+
+def test_fifo_delays_by_lag_and_backfills() -> None:
+  assert [Fifo(0).push(x) for x in range(3)] == [0, 1, 2]
+  fifo = Fifo(2)
+  assert [fifo.push(x) for x in (5, 6, 7, 8)] == [5, 5, 5, 6]
+  fifo.reset()
+  assert fifo.push(9) == 9
+  with pytest.raises(ValueError, match="latency"):
+    Fifo(-1)
+
+
+def _states(model: mujoco.MjModel, n: int):
+  """n different states of the robot (random joint angles and velocities)."""
+  rng = np.random.default_rng(3)
+  data = mujoco.MjData(model)
+  for _ in range(n):
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    data.qpos[7:] += rng.normal(0.0, 0.1, size=model.nq - 7)
+    data.qvel[:] = rng.normal(0.0, 0.5, size=model.nv)
+    mujoco.mj_forward(model, data)
+    yield data
+
+
+def test_observation_latency_and_noise(student_export) -> None:
+  folder, meta = load_export(student_export)
+  model, _ = load_scene(folder, meta)
+  command = _nominal()
+  plain, late = Observation(meta, model), Observation(meta, model, latency_steps=2)
+  frames, late_frames = [], []
+  for k, data in enumerate(_states(model, 6)):
+    action = np.full(meta["num_actions"], float(k))
+    frames.append(plain.frame(data, command, action))
+    late_frames.append(late.frame(data, command, action))
+  for k in range(6):
+    for name in ("base_ang_vel", "projected_gravity", "joint_pos", "joint_vel"):
+      np.testing.assert_array_equal(late_frames[k][name], frames[max(0, k - 2)][name])
+    np.testing.assert_array_equal(late_frames[k]["last_action"], frames[k]["last_action"])
+
+  def noisy(seed: int) -> list[np.ndarray]:
+    obs = Observation(meta, model, noise=SensorNoise("uniform", 1.0), seed=seed)
+    return [obs(d, command, np.zeros(meta["num_actions"])) for d in _states(model, 3)]
+
+  clean = Observation(meta, model)(next(_states(model, 1)), command, np.zeros(31))
+  a, b, c = noisy(0), noisy(0), noisy(1)
+  np.testing.assert_array_equal(a[2], b[2])
+  assert not np.array_equal(a[2], c[2])
+  diff = plain.split(a[0] - clean)
+  assert 0 < np.abs(diff["joint_vel"]).max() <= PROPRIO_NOISE["joint_vel"] + 1e-6
+  assert np.abs(diff["last_action"]).max() == 0 and np.abs(diff["loco_command"]).max() == 0
+
+
+def test_action_latency_holds_the_targets(student_export) -> None:
+  sim = Sim2sim(Sim2simOptions(export=str(student_export), action_latency_steps=1))
+  q0, scale = sim.q0, sim.scale
+  sim.step()
+  np.testing.assert_allclose(sim.data.ctrl, q0)  # The FIFO starts full of action 0.
+  first = sim.last_action.copy()
+  sim.step()
+  np.testing.assert_allclose(sim.data.ctrl, q0 + scale * first)
+  sim.close()
+
+
+def test_teleop_source_holds_until_a_headset_connects(student_export) -> None:
+  pytest.importorskip("websockets")
+  sim = Sim2sim(Sim2simOptions(export=str(student_export), commands="teleop", teleop_port=0))
+  try:
+    info = sim.step()
+    assert info.command.hold and info.command.loco[:3].tolist() == [0.0, 0.0, 0.0]
+    assert sim.source.url.startswith("http://")
+  finally:
+    sim.close()
+
+
+# Runs.
+
+
+def test_headless_run_writes_its_log(student_export, tmp_path) -> None:
+  script = tmp_path / "walk.yaml"
+  script.write_text("- {t: 0}\n- {t: 1, v_x: 0.3}\n")
+  log_file = tmp_path / "run.json"
+  lines: list[str] = []
+  summary = run_sim2sim(
+    Sim2simOptions(
+      export=str(student_export),
+      commands=str(script),
+      duration_s=2.0,
+      continue_after_fall=True,
+      obs_latency_steps=1,
+      noise="gaussian",
+      log_file=str(log_file),
+    ),
+    log=lines.append,
+  )
+  log = json.loads(log_file.read_text())
+  assert log["format"] == "cwi.sim2sim_log" and log["summary"] == json.loads(json.dumps(summary))
+  assert summary["policy_steps"] == 100 and summary["duration_s"] == pytest.approx(2.0)
+  assert summary["real_time_factor"] > 0 and np.isfinite(summary["lin_vel_error_mean"])
+  steps = log["steps"]
+  assert steps[-1]["command"][0] == pytest.approx(0.3) and steps[25]["command"][0] == pytest.approx(
+    0.15
+  )
+  assert all(s["base_height"] > 0 for s in steps)
+  assert sum(line.startswith("t ") for line in lines) == 2  # One status line per sim second.
+  assert lines[-1].startswith("done: 2.00 s simulated")
+
+
+def test_stops_on_fall_with_a_message(student_export, tmp_path) -> None:
+  lines: list[str] = []
+  summary = run_sim2sim(
+    Sim2simOptions(
+      export=str(student_export),
+      duration_s=1.0,
+      fall_min_height_m=5.0,
+      log_file=str(tmp_path / "fall.json"),
+    ),
+    log=lines.append,
+  )
+  assert summary["policy_steps"] == 1 and len(summary["falls"]) == 1
+  assert "fell at t = 0.00 s (base height" in summary["stopped"]
+  assert any("--continue-after-fall" in line for line in lines)
+
+
+def test_user_mjcf_runs_with_trainings_actuators(student_export, tmp_path) -> None:
+  """The robot's own MJCF (no actuators, no floor, names without mjlab's prefix)."""
+  mjcf = Path(__file__).parents[2] / "src/cwi/robots/oli/oli.xml"
+  sim = Sim2sim(Sim2simOptions(export=str(student_export), mjcf=str(mjcf)))
+  folder, meta = load_export(student_export)
+  exported, _ = load_scene(folder, meta)
+  assert sim.model.nu == exported.nu == meta["num_actions"]
+  np.testing.assert_array_equal(sim.model.actuator_gainprm, exported.actuator_gainprm)
+  np.testing.assert_array_equal(sim.model.actuator_forcerange, exported.actuator_forcerange)
+  assert sim.model.opt.iterations == exported.opt.iterations
+  for _ in range(5):
+    info = sim.step()
+  assert info.base_height > 0.5  # Standing on the added ground plane.
+  sim.close()
+
+
+def test_video_frames(student_export, tmp_path) -> None:
+  folder, meta = load_export(student_export)
+  model, _ = load_scene(folder, meta)
+  try:
+    make_renderer(model, 64, 48).close()
+  except RuntimeError as err:
+    pytest.skip(f"no offscreen OpenGL here: {err}")
+  frames = tmp_path / "frames"
+  summary = run_sim2sim(
+    Sim2simOptions(
+      export=str(student_export),
+      duration_s=0.2,
+      continue_after_fall=True,
+      video=str(frames),
+      video_size=(160, 120),
+      log_file=str(tmp_path / "video.json"),
+    ),
+    log=lambda _: None,
+  )
+  pngs = sorted(frames.glob("frame_*.png"))
+  assert summary["video"]["frames"] == len(pngs) == 5
+  assert pngs[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+  pytest.importorskip("imageio_ffmpeg", reason="MP4 needs imageio-ffmpeg (PNG frames checked)")
+  mp4 = tmp_path / "run.mp4"
+  options = Sim2simOptions(
+    export=str(student_export), duration_s=0.1, video=str(mp4), video_size=(160, 120)
+  )
+  summary = run_sim2sim(options, log=lambda _: None)
+  assert summary["video"] == {"path": str(mp4), "frames": 3}
+  assert mp4.read_bytes()[4:8] == b"ftyp"
+
+
+# Bad input.
+
+
+def test_bad_export_is_named(student_export, tmp_path) -> None:
+  with pytest.raises(FileNotFoundError, match="does not exist"):
+    load_export(tmp_path / "missing")
+  empty = tmp_path / "empty"
+  empty.mkdir()
+  with pytest.raises(FileNotFoundError, match=re.escape(str(empty / "policy.json"))):
+    load_export(empty)
+  broken = tmp_path / "broken"
+  broken.mkdir()
+  (broken / "policy.json").write_text("{")
+  with pytest.raises(ValueError, match="not valid JSON"):
+    load_export(broken)
+  old = tmp_path / "old"
+  shutil.copytree(student_export, old)
+  meta = json.loads((old / "policy.json").read_text())
+  (old / "policy.json").write_text(json.dumps({**meta, "version": 99}))
+  with pytest.raises(ValueError, match=r"policy.json: field 'version' is 99"):
+    load_export(old)
+  del meta["joints"][3]["kp"]
+  (old / "policy.json").write_text(json.dumps(meta))
+  with pytest.raises(ValueError, match=re.escape("field 'joints[3].kp' is missing")):
+    load_export(old)
+
+
+def test_mjcf_without_a_joint_is_named(student_export, tmp_path) -> None:
+  source = (Path(__file__).parents[2] / "src/cwi/robots/oli/oli.xml").read_text()
+  mjcf = tmp_path / "robot.xml"
+  mjcf.write_text(source.replace('name="left_knee_joint"', 'name="left_knee"'))
+  with pytest.raises(ValueError, match=r"robot.xml: the model has no joint 'left_knee_joint'"):
+    Sim2sim(Sim2simOptions(export=str(student_export), mjcf=str(mjcf)))
+  with pytest.raises(FileNotFoundError, match=r"nothing\.xml"):
+    Sim2sim(Sim2simOptions(export=str(student_export), mjcf=str(tmp_path / "nothing.xml")))
