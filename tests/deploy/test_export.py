@@ -30,6 +30,13 @@ def test_export_matches_torch_and_describes_the_policy(tmp_path, oli_dataset, ol
   assert layout["group"] == "teacher" and layout["size"] == 295
   assert sum(t["size"] for t in layout["terms"]) == layout["size"]
   assert meta["control_period_s"] == spec.policy_dt
+  # The scene sim2sim runs loads in plain MuJoCo with every policy joint.
+  import mujoco
+
+  scene = mujoco.MjModel.from_xml_path(str(out / meta["scene"]["mjcf"]))
+  prefix = meta["scene"]["entity_prefix"]
+  for name in spec.joint_names:
+    assert mujoco.mj_name2id(scene, mujoco.mjtObj.mjOBJ_JOINT, prefix + name) >= 0, name
   # An independent check of the graph: torch's actor (with its normaliser) vs onnxruntime.
   from tensordict import TensorDict
 
