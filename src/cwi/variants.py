@@ -11,6 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from cwi.learning.bc import BcSchedule
 from cwi.learning.train import TrainOptions
 
 
@@ -38,6 +39,19 @@ class Method:
 
 
 DUAL_AGENT_PPO = "cwi.learning.dual_agent:DualAgentPPO"
+
+
+def _hover():
+  # Imported when used: it pulls in the env cfg, which listing the methods does not need.
+  from cwi.baselines import hover
+
+  return hover
+
+
+def _homie():
+  from cwi.baselines import homie
+
+  return homie
 
 
 def _use_learner(runner_cfg: dict, class_name: str) -> None:
@@ -82,8 +96,17 @@ METHODS: dict[str, Method] = {
     Method(
       "hover",
       "HOVER*: full-body imitation teacher, DAgger student with command masking",
-      implemented=False,
-      missing="full-body tracking teacher, mode x sparsity masks, DAgger-style distillation",
+      # cwi.baselines.hover: one critic, no AMP (HOVER has neither); the student is pure BC
+      # (DAgger, action MSE) at a constant lambda = 1.
+      teacher={"amp": "none", "single_critic": True},
+      student={
+        "amp": "none",
+        "single_critic": True,
+        "distillation": "bc",
+        "bc": BcSchedule(kind="constant", start=1.0),
+      },
+      configure_env=lambda cfg, stage, training: _hover().configure_env(cfg, stage, training),
+      configure_agent=lambda cfg, stage: _hover().configure_agent(cfg, stage),
     ),
     Method(
       "falcon",
@@ -97,8 +120,18 @@ METHODS: dict[str, Method] = {
     Method(
       "homie",
       "HOMIE*: RL lower body, PD upper body with curricula and mirror augmentation",
-      implemented=False,
-      missing="upper-body action-ratio curriculum, squat reward, symmetry maps for Oli and G1",
+      # One PPO policy (one critic, no AMP) on the joint interface, trained on curriculum random
+      # upper targets; the env and learner changes are cwi.baselines.homie's.
+      student={
+        "distillation": "rl",
+        "amp": "none",
+        "single_critic": True,
+        "variant": "joint",
+        "upper_reference": "random_joints",
+      },
+      two_stage=False,
+      configure_env=lambda cfg, stage, training: _homie().configure_env(cfg, stage, training),
+      configure_agent=lambda cfg, stage: _homie().configure_agent(cfg, stage),
     ),
   )
 }

@@ -168,6 +168,8 @@ def test_base_frame_features_match_mujoco_kinematics(built, corpus) -> None:
     assert np.linalg.norm(got["body_keypoints"][k, 0] - corner) < 1e-3
   q = [data.qpos[model_adr] for model_adr in _qpos_addresses(SPEC.upper_joints)]
   assert np.abs(got["joint_pos"] - q).max() < 1e-3
+  q_lower = [data.qpos[model_adr] for model_adr in _qpos_addresses(SPEC.lower_joints)]
+  assert np.abs(got["lower_joint_pos"] - q_lower).max() < 1e-3
 
 
 def _qpos_addresses(joints) -> list[int]:
@@ -207,6 +209,7 @@ def test_float16_storage_precision(built, corpus) -> None:
       error = np.linalg.norm(stored[feature].astype(np.float64) - exact[feature], axis=-1)
       assert error.max() < 1e-3, (name, feature, error.max())
     assert np.abs(stored["joint_pos"] - exact["joint_pos"]).max() < 1e-3
+    assert np.abs(stored["lower_joint_pos"] - exact["lower_joint_pos"]).max() < 1e-3
     assert np.abs(stored["body_rot6d"] - exact["body_rot6d"]).max() < 3e-4
   # The documented bound: any point within 2 m of the base rounds to within 0.85 mm...
   points = np.random.default_rng(0).uniform(-2.0, 2.0, size=(20000, 3))
@@ -215,7 +218,7 @@ def test_float16_storage_precision(built, corpus) -> None:
   # ... and a clip with a point where float16 cannot keep 1 mm is refused, not stored.
   with pytest.raises(ClipError, match="float16 rounding moves a point"):
     to_storage({"hand_keypoints": np.full((2, 2, 3, 3), 7.3)}, "far.npz")
-  assert library.bytes_per_frame == 400
+  assert library.bytes_per_frame == 424
   assert PAPER_FRAMES * library.bytes_per_frame <= SIZE_BUDGET_BYTES
   print(
     f"M_u bytes/frame {library.bytes_per_frame}; 7 M frames: "
@@ -521,7 +524,7 @@ def test_report_files(built) -> None:
   assert stats["libraries"]["upper"]["synthetic_clips"] == 4
   assert stats["corpus"]["synthetic"] == "corpus (synthetic)"
   assert stats["libraries"]["walk"]["clips"] == 1 and stats["libraries"]["squat"]["frames"] == 126
-  assert stats["libraries"]["upper"]["size_gb_at_7M_frames"] == pytest.approx(2.8)
+  assert stats["libraries"]["upper"]["size_gb_at_7M_frames"] == pytest.approx(2.968)
   assert stats["dataset"] == str(out.resolve())
   text = (out / "report.txt").read_text()
   assert "(synthetic)" in text and "other_robot.npz" in text
@@ -534,7 +537,7 @@ def test_cli_end_to_end(corpus, tmp_path, capsys) -> None:
   captured = capsys.readouterr()
   assert code == 1
   assert "broken.npz" in captured.err and "other_robot.npz" in captured.err
-  assert "400 bytes/frame" in captured.out and "2.80 GB" in captured.out
+  assert "424 bytes/frame" in captured.out and "2.97 GB" in captured.out
   assert UpperBodyLibrary(out / "upper", split="all").num_clips == 4
   assert {p.name for p in out.iterdir()} >= {"upper", "lower", "dataset.json", "report.png"}
 

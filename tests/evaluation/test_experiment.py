@@ -34,7 +34,30 @@ def test_ablation_smoke_run(tmp_path, oli_dataset) -> None:
   assert len(teachers) == 1
 
 
-def test_a_method_not_built_is_reported_and_skipped(tmp_path) -> None:
+def test_a_method_not_built_is_reported_and_skipped(tmp_path, monkeypatch) -> None:
+  from dataclasses import replace
+
+  from cwi.variants import METHODS
+
+  # Whichever baselines are built by now: mark one as not built.
+  monkeypatch.setitem(METHODS, "hover", replace(METHODS["hover"], implemented=False))
   options = ExperimentOptions(study="comparison", out=str(tmp_path / "exp"), methods=("hover",))
   summary = run_experiment(options, log=lambda _: None)
   assert summary["evaluated"] == [] and "NotImplementedError" in summary["failed"]["hover"]
+
+
+def test_comparison_students_take_the_joint_interface(tmp_path, oli_dataset) -> None:
+  options = ExperimentOptions(
+    study="comparison",
+    out=str(tmp_path / "exp"),
+    iterations=1,
+    num_envs=2,
+    dataset=str(oli_dataset),
+    eval_episodes=2,
+    eval_episode_s=0.2,
+    methods=("falcon",),
+  )
+  summary = run_experiment(options, log=lambda _: None)
+  assert summary["evaluated"] == ["falcon"], summary["failed"]
+  runs = {p.parent.name for p in (tmp_path / "exp" / "runs").glob("*/*")}
+  assert runs == {"cwi-student-oli-joint"}

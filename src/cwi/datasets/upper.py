@@ -14,17 +14,22 @@ is commanded with (g_u^stu), and the base's own motion for statistics:
   hand_keypoints   (2, 3, 3)   (left, right) hand frame sites' keypoints: the 18-D g_u^stu (m)
   base_state       (4,)        base height (m), v_x, v_y in the heading frame (m/s), yaw rate
                                (rad/s): not part of m_u, kept for the corpus report (Fig. 3)
+                               and as the base part of HOVER*'s full-body reference
+  lower_joint_pos  (12,)       lower joint angles in RobotSpec.lower_joints order (rad): not part
+                               of m_u, the leg part of HOVER*'s full-body reference
 
-(the K_u count is 8 and q_u has 17 joints for Oli; other robots get their own sizes.)
+(the K_u count is 8, q_u has 17 joints and the legs 12 for Oli; other robots get their own sizes.)
 
-Storage: float16 for everything, 2 bytes x 200 values = 400 bytes per frame for Oli, so the paper's
-scale of 7 M frames (~39 h at 50 Hz) takes 7e6 x 400 B = 2.80 GB (2.61 GiB), within 3 GB; float32
-would take 5.6 GB. Precision: float16 has 11 significant bits, so for |x| < 2 m the spacing is at
-most 2^-10 m and a rounded coordinate is off by at most 0.49 mm, a 3-D point by at most 0.85 mm.
-Nothing on the upper body is 2 m from the base (the arm chain is about 1 m), and every clip is
-checked while it is written: a position off by 1 mm or more after rounding (a broken clip) makes
-the clip fail instead of being stored. Angles with |q| < 4 rad are off by at most 0.001 rad, 6-D
-rotation entries (in [-1, 1]) by at most 0.00025, velocities by a relative 2^-12.
+Storage: float16 for everything, 2 bytes x 212 values = 424 bytes per frame for Oli, so the paper's
+scale of 7 M frames (~39 h at 50 Hz) takes 7e6 x 424 B = 2.97 GB (2.76 GiB), within 3 GB; float32
+would take 5.9 GB. (Format version 1 had no `lower_joint_pos`: 400 bytes per frame; it still
+opens, only HOVER*'s full-body reference needs a rebuild.) Precision: float16 has 11 significant
+bits, so for |x| < 2 m the spacing is at most 2^-10 m and a rounded coordinate is off by at most
+0.49 mm, a 3-D point by at most 0.85 mm. Nothing on the upper body is 2 m from the base (the arm
+chain is about 1 m), and every clip is checked while it is written: a position off by 1 mm or more
+after rounding (a broken clip) makes the clip fail instead of being stored. Angles with |q| < 4 rad
+are off by at most 0.001 rad, 6-D rotation entries (in [-1, 1]) by at most 0.00025, velocities by
+a relative 2^-12.
 
 Layout: clips are stacked train first, then eval, each part sorted by name, so a split is one
 contiguous frame range. The split is 85/15 by clip, decided by a hash of the clip name (`split_of`),
@@ -46,6 +51,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from cwi.datasets import (
+  MANIFEST_FILE,
   ClipError,
   ClipFile,
   FeatureWriter,
@@ -72,7 +78,12 @@ UPPER_FEATURES = (
   "body_keypoints",
   "hand_keypoints",
   "base_state",
+  "lower_joint_pos",
 )
+UPPER_VERSION = 2
+"""Format version written; version 1 (no `lower_joint_pos`) is still read."""
+FULL_BODY_FEATURES = ("base_state", "lower_joint_pos")
+"""What a full-body (HOVER*) reference needs beyond m_u; missing from version-1 libraries."""
 BASE_STATE = ("base_height", "v_x", "v_y", "yaw_rate")
 POSITION_FEATURES = ("body_pos", "body_keypoints", "hand_keypoints")
 STORAGE_DTYPE = np.dtype(np.float16)
@@ -98,6 +109,7 @@ class UpperLayout:
   robot: str
   base_body: str
   joints: tuple[str, ...]
+  lower_joints: tuple[str, ...]
   key_roles: tuple[str, ...]
   key_bodies: tuple[str, ...]
   key_offsets: np.ndarray
@@ -127,6 +139,7 @@ class UpperLayout:
       robot=spec.name,
       base_body=spec.base_body,
       joints=tuple(spec.upper_joints),
+      lower_joints=tuple(spec.lower_joints),
       key_roles=UPPER_KEY_ROLES,
       key_bodies=tuple(spec.upper_key_bodies[r] for r in UPPER_KEY_ROLES),
       key_offsets=np.asarray(HAND_KEYPOINT_OFFSETS, dtype=float),
@@ -154,6 +167,7 @@ class UpperLayout:
       "body_keypoints": (k, 3, 3),
       "hand_keypoints": (h, 3, 3),
       "base_state": (len(BASE_STATE),),
+      "lower_joint_pos": (len(self.lower_joints),),
     }
 
   def bytes_per_frame(self) -> int:
@@ -162,7 +176,7 @@ class UpperLayout:
 
 
 def upper_bytes_per_frame(robot: str | RobotSpec) -> int:
-  """Bytes one M_u frame takes on disk for this robot (400 for Oli)."""
+  """Bytes one M_u frame takes on disk for this robot (424 for Oli)."""
   return UpperLayout.from_spec(_spec(robot)).bytes_per_frame()
 
 
@@ -193,6 +207,7 @@ def upper_features(clip: LoadedClip, layout: UpperLayout) -> dict[str, np.ndarra
     "base_state": np.stack(
       [motion.height, motion.lin_vel[:, 0], motion.lin_vel[:, 1], motion.yaw_rate], axis=-1
     ),
+    "lower_joint_pos": clip.joint_pos[:, clip.joint_columns(layout.lower_joints)],
   }
 
 
@@ -232,7 +247,8 @@ class _Processed:
 
 def _process(clip: ClipFile, layout: UpperLayout) -> _Processed:
   try:
-    loaded = load_clip(clip, layout.robot, layout.joints, layout.bodies)
+    joints = (*layout.joints, *layout.lower_joints)
+    loaded = load_clip(clip, layout.robot, joints, layout.bodies)
     features, error = to_storage(upper_features(loaded, layout), str(clip.path))
   except ClipError as err:
     return _Processed(clip, None, error=str(err))
@@ -319,11 +335,12 @@ def build_upper_library(
     manifest = writer.finish(
       {
         "format": UPPER_FORMAT,
-        "version": 1,
+        "version": UPPER_VERSION,
         "robot": spec.name,
         "base_body": layout.base_body,
         "policy_dt": spec.policy_dt,
         "joint_names": list(layout.joints),
+        "lower_joint_names": list(layout.lower_joints),
         "key_bodies": dict(zip(layout.key_roles, layout.key_bodies, strict=True)),
         "key_keypoint_offsets": layout.key_offsets.tolist(),
         "hand_frames": [
@@ -377,6 +394,12 @@ class UpperBodyLibrary(StackedClipsView):
       raise ValueError(f"split must be 'train', 'eval' or 'all', got {split!r}")
     f0, f1 = int(lib.clip_offsets[c0]), int(lib.clip_offsets[c1])
     self.path = Path(path)
+    self.version = int(lib.manifest.get("version", 1))
+    if self.version not in (1, UPPER_VERSION):
+      raise ValueError(
+        f"{self.path / MANIFEST_FILE}: version {self.version}, expected 1 or {UPPER_VERSION} "
+        "(a newer version needs a newer cwi)"
+      )
     self.split = split
     self.manifest = lib.manifest
     self.clip_names = lib.clip_names[c0:c1]

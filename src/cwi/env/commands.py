@@ -16,7 +16,7 @@ from mjlab.managers.command_manager import CommandTerm, CommandTermCfg
 from mjlab.utils.lab_api.math import matrix_from_quat
 
 from cwi.datasets.upper import Split
-from cwi.env.reference import UpperReference
+from cwi.env.reference import DEVICE_FEATURES, UpperReference
 from cwi.env.resets import DataResetCfg, DataResetWriter
 from cwi.env.sampling import AdaptiveFrameSampler
 from cwi.robots import get_robot
@@ -36,6 +36,9 @@ UPPER_COMMAND = "upper"
 GOAL_FIELDS = ("lin_vel_x", "lin_vel_y", "ang_vel_z", "base_height")
 ZERO_VELOCITY_SHARE = 0.25
 """Ours (the paper does not give the share of standing / squatting goals)."""
+REFERENCE_STANDING_SPEED = 0.1
+"""A goal taken from a reference clip counts as zero-velocity (stand / squat) when |v_x|, |v_y|
+(m/s) and |yaw rate| (rad/s) are all below this (ours: mocap is never exactly still)."""
 
 # Viewer-only (GUI controls and debug drawing); none of this runs in training.
 RANDOM_CLIP = "(random)"
@@ -74,6 +77,25 @@ def sample_locomotion_goals(
   standing = torch.rand(num, generator=generator) < zero_velocity_share
   goals[standing, :3] = 0.0
   return goals, standing
+
+
+def force_squat_goals(
+  goals: torch.Tensor,
+  standing: torch.Tensor,
+  share: float,
+  height_range: tuple[float, float],
+  generator: torch.Generator | None = None,
+) -> None:
+  """In place: a `share` of the goals (drawn independently per goal) become squat goals, zero
+  velocity and a base height uniform in `height_range`, flagged in `standing` (HOMIE*'s 1/3 of
+  the environments forced into squat mode at every resample)."""
+  if not 0.0 <= share <= 1.0:
+    raise ValueError(f"forced squat share must be in [0, 1], got {share}")
+  low, high = height_range
+  squat = torch.rand(len(goals), generator=generator) < share
+  goals[squat, :3] = 0.0
+  goals[squat, 3] = low + torch.rand(int(squat.sum()), generator=generator) * (high - low)
+  standing |= squat
 
 
 @dataclass
@@ -130,27 +152,69 @@ def base_to_world(
 
 class LocomotionCommand(CommandTerm):
   """g_l = [v_x, v_y, yaw rate, base height] (N, 4), uniform over the robot's command box, with a
-  share of zero-velocity goals (stand / squat); `zero_velocity` (N,) flags those."""
+  share of zero-velocity goals (stand / squat); `zero_velocity` (N,) flags those.
+
+  With `source="reference"` (HOVER*) the goal is instead the base state of the upper reference's
+  current frame, clamped to the command box: read whenever the goal is read, so it is the frame
+  of this very step whatever order the commands update in."""
 
   cfg: LocomotionCommandCfg
 
   def __init__(self, cfg: LocomotionCommandCfg, env: ManagerBasedRlEnv) -> None:
     super().__init__(cfg, env)
+    if cfg.source not in ("uniform", "reference"):
+      raise ValueError(
+        f"LocomotionCommandCfg.source must be 'uniform' or 'reference', got {cfg.source!r}"
+      )
     self.spec = get_robot(cfg.robot)
     self.goal = torch.zeros(self.num_envs, 4, device=self.device)
     self.zero_velocity = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+    self._box = torch.tensor(
+      [getattr(self.spec.command_ranges, f) for f in GOAL_FIELDS], device=self.device
+    )
 
   @property
   def command(self) -> torch.Tensor:
+    if self.cfg.source == "reference":
+      self._follow_reference()
     return self.goal
+
+  @property
+  def zero_velocity(self) -> torch.Tensor:
+    if self.cfg.source == "reference":
+      self._follow_reference()
+    return self._zero_velocity
+
+  @zero_velocity.setter
+  def zero_velocity(self, value: torch.Tensor) -> None:
+    self._zero_velocity = value
+
+  def _follow_reference(self) -> None:
+    """goal := the reference frame's [v_x, v_y, yaw rate, height] in the box, in place."""
+    upper: UpperReferenceCommand = self._env.command_manager.get_term(UPPER_COMMAND)
+    if "base_state" not in upper.ref:
+      raise ValueError(
+        "LocomotionCommandCfg.source='reference' needs the base state of the upper reference: "
+        "set UpperReferenceCommandCfg.full_body=True"
+      )
+    height, vx, vy, yaw_rate = upper.ref["base_state"].unbind(-1)
+    goal = torch.stack([vx, vy, yaw_rate, height], dim=-1)
+    self.goal[:] = torch.minimum(torch.maximum(goal, self._box[:, 0]), self._box[:, 1])
+    self._zero_velocity[:] = (self.goal[:, :3].abs() < REFERENCE_STANDING_SPEED).all(dim=-1)
 
   def _update_metrics(self) -> None:
     pass  # Tracking errors are metrics terms (cwi.env.mdp), logged as Episode_Metrics/*.
 
   def _resample_command(self, env_ids: torch.Tensor) -> None:
-    goals, standing = sample_locomotion_goals(
-      len(env_ids), self.spec.command_ranges, self.cfg.zero_velocity_share
-    )
+    if self.cfg.source == "reference":
+      return  # The reference clip sets the goal.
+    ranges = self.spec.command_ranges
+    goals, standing = sample_locomotion_goals(len(env_ids), ranges, self.cfg.zero_velocity_share)
+    if self.cfg.forced_squat_share > 0.0:
+      low, high = ranges.base_height
+      # Squatting means below standing: heights from the box's bottom to the standing height.
+      top = min(high, self.spec.standing_base_height)
+      force_squat_goals(goals, standing, self.cfg.forced_squat_share, (low, top))
     self.goal[env_ids] = goals.to(self.device)
     self.zero_velocity[env_ids] = standing.to(self.device)
 
@@ -231,6 +295,12 @@ class LocomotionCommand(CommandTerm):
 class LocomotionCommandCfg(CommandTermCfg):
   robot: str
   zero_velocity_share: float = ZERO_VELOCITY_SHARE
+  forced_squat_share: float = 0.0
+  """A share of the goals forced into squat mode at every resample (zero velocity, a height below
+  standing; `force_squat_goals`), on top of `zero_velocity_share`; HOMIE* uses 1/3."""
+  source: Literal["uniform", "reference"] = "uniform"
+  """uniform: drawn in the command box (CWI); reference: the upper reference clip's own base
+  motion (HOVER*'s full-body teacher; needs `UpperReferenceCommandCfg.full_body`)."""
   resampling_time_range: tuple[float, float] = (4.0, 8.0)
 
   def build(self, env: ManagerBasedRlEnv) -> LocomotionCommand:
@@ -334,7 +404,7 @@ class UpperReferenceCommand(CommandTerm):
 
     self.dataset = resolve_dataset(cfg.dataset, cfg.robot)
     upper = library_paths(self.dataset)["upper"]
-    self.reference = UpperReference(upper, cfg.split, device=self.device)
+    self.reference = UpperReference(upper, cfg.split, device=self.device, full_body=cfg.full_body)
     fps = 1.0 / env.step_dt
     if not torch.allclose(self.reference.fps, torch.tensor(fps, device=self.device), rtol=1e-4):
       raise ValueError(
@@ -413,7 +483,10 @@ class UpperReferenceCommand(CommandTerm):
   def _frames(self) -> dict[str, torch.Tensor]:
     """The reference of every env now: its M_u frame, or its random joint targets' FK."""
     if self.random_targets is not None:
-      return self.random_targets.frames()
+      frames = self.random_targets.frames()
+      # The full-body extras (base state, legs) still follow the M_u frame.
+      extras = set(self.reference.data) - set(DEVICE_FEATURES)
+      return frames | {k: self.reference.data[k][self.frame].float() for k in extras}
     return self.reference.frames(self.frame)
 
   def _resample_command(self, env_ids: torch.Tensor) -> None:
@@ -568,6 +641,9 @@ class UpperReferenceCommandCfg(CommandTermCfg):
   """m_u: references from the library (CWI); random_joints: uniform joint targets re-drawn every
   second and interpolated, with their FK as the rest of the reference (the w/o AMASS-up
   ablation; M_u is still loaded, for its keypoint layout and the reset writer's clip index)."""
+  full_body: bool = False
+  """Also load the clip's base state and lower joint angles (`ref["base_state"]`,
+  `ref["lower_joint_pos"]`): HOVER*'s full-body reference; needs a format-2 M_u."""
   # Only resets draw a start frame; clip ends are handled per step.
   resampling_time_range: tuple[float, float] = (1.0e9, 1.0e9)
 

@@ -20,7 +20,7 @@ import torch
 from cwi.datasets import DATASET_FILE
 from cwi.datasets.lower import AMP_WINDOW, LowerBodyLibrary
 
-SYNTHETIC_DATASET_VERSION = 2
+SYNTHETIC_DATASET_VERSION = 3
 """Bump when the synthetic corpus or the retargeter changes what a cached dataset holds."""
 
 

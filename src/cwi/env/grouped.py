@@ -38,6 +38,8 @@ REGULARIZER_GROUPS: dict[str, str] = {
   "joint_limits_upper": "upper",
   # Not in Tab. I but a task term: the neck command (the issue puts it with upper tracking).
   "head_tracking": "upper",
+  # HOVER*'s leg joint tracking (cwi.baselines.hover): the full-body teacher's lower-body term.
+  "lower_dof_pos": "loco",
 }
 """Groups of the reward terms not in the paper's Tab. I, by reward-term name."""
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
@@ -23,7 +24,7 @@ from mjlab.entity import Entity
 from mjlab.envs import ManagerBasedRlEnvCfg
 from mjlab.envs import mdp as envs_mdp
 from mjlab.envs.mdp import dr
-from mjlab.managers.event_manager import EventTermCfg
+from mjlab.managers.event_manager import EventTermCfg, RecomputeLevel, requires_model_fields
 from mjlab.managers.observation_manager import ObservationTermCfg
 from mjlab.managers.scene_entity_config import SceneEntityCfg
 from mjlab.utils.noise import UniformNoiseCfg
@@ -70,6 +71,9 @@ class RandomizationCfg:
   """Lag of the proprioceptive terms, drawn per env each step (env steps)."""
   action_delay_steps: tuple[int, int] | None = (0, 2)
   """Lag between the policy and the motors (policy steps; drawn once per policy step)."""
+  hand_payload_kg: tuple[float, float] | None = None
+  """Mass added to each hand body, drawn independently per hand and env (kg, startup; a point
+  mass at the body's COM). Off for CWI; HOMIE* uses HOMIE's (-0.1, 0.3) (`HAND_PAYLOAD_KG`)."""
 
   def __post_init__(self) -> None:
     for name in ("friction_range", "base_mass_scale_range", "push_interval_s"):
@@ -178,9 +182,9 @@ def apply_randomization(
   noisy_groups: Sequence[str] = ("teacher",),
 ) -> ManagerBasedRlEnvCfg:
   """Add `rand` to `cfg` (in place; returned too): startup events `friction`, `base_mass`,
-  `base_com`, `encoder_bias`, interval event `push`; noise and delay on the proprioceptive terms
-  of `noisy_groups` (whose `joint_pos` then reads the biased encoders); delayed copies of the
-  robot's actuators with the reset event `action_delay_prefill`.
+  `base_com`, `encoder_bias` (and `hand_payload` when set), interval event `push`; noise and delay
+  on the proprioceptive terms of `noisy_groups` (whose `joint_pos` then reads the biased
+  encoders); delayed copies of the robot's actuators with the reset event `action_delay_prefill`.
 
   Raises ValueError if a noisy group does not exist or is one that must stay clean.
   """
@@ -262,6 +266,8 @@ def _events(spec: RobotSpec, rand: RandomizationCfg) -> dict[str, EventTermCfg]:
         "bias_range": (-b, b),
       },
     )
+  if _on(rand.hand_payload_kg):
+    events["hand_payload"] = hand_payload_event(spec, rand.hand_payload_kg)  # type: ignore[arg-type]
   if _on(rand.push_interval_s) and rand.push_velocity_xy:
     v = rand.push_velocity_xy
     events["push"] = EventTermCfg(
@@ -271,6 +277,54 @@ def _events(spec: RobotSpec, rand: RandomizationCfg) -> dict[str, EventTermCfg]:
       params={"velocity_range": {"x": (-v, v), "y": (-v, v)}},
     )
   return events
+
+
+HAND_PAYLOAD_KG = (-0.1, 0.3)
+"""HOMIE's per-hand payload range (its G1 config's `hand_payload_mass_range`)."""
+HAND_BODY_MIN_MASS_KG = 0.05
+"""A hand frame's body lighter than this is a marker frame (Oli's `*_hand_manip`, 1 g): the
+payload goes on its first ancestor with real mass instead."""
+
+
+def hand_payload_bodies(spec: RobotSpec) -> tuple[str, str]:
+  """(left, right) the bodies a hand payload is added to: each hand frame's body, or its first
+  ancestor of at least `HAND_BODY_MIN_MASS_KG` when the frame's body is a massless marker."""
+  model = spec.compile_raw_model()
+  names = []
+  for frame in spec.hand_frames:
+    body = model.body(frame.body).id
+    while model.body_mass[body] < HAND_BODY_MIN_MASS_KG and model.body_parentid[body] > 0:
+      body = int(model.body_parentid[body])
+    names.append(model.body(body).name)
+  return names[0], names[1]
+
+
+@requires_model_fields("body_mass", recompute=RecomputeLevel.set_const)
+def hand_payload(env: ManagerBasedRlEnv, env_ids: torch.Tensor | None, **kwargs) -> None:
+  """mjlab's `dr.body_mass` (operation "add") without its warning: a payload held in the hand is
+  the point mass at the COM that warning says body_mass alone models (the inertia stays)."""
+  with warnings.catch_warnings():
+    warnings.filterwarnings("ignore", message=r".*body_mass only randomizes mass.*")
+    dr.body_mass(env, env_ids, operation="add", **kwargs)
+
+
+def hand_payload_event(spec: RobotSpec, kg: tuple[float, float]) -> EventTermCfg:
+  """Startup event: a uniform mass in `kg` added to each hand body (`hand_payload_bodies`),
+  independently per hand and env. Raises ValueError if a hand would get a mass <= 0."""
+  model = spec.compile_raw_model()
+  bodies = hand_payload_bodies(spec)
+  lightest = min(float(model.body(b).mass[0]) for b in bodies)
+  if kg[0] > kg[1] or lightest + kg[0] <= 0.0:
+    raise ValueError(f"hand payload {kg} kg: needs low <= high and a positive mass ({lightest} kg)")
+  return EventTermCfg(
+    func=hand_payload,
+    mode="startup",
+    params={
+      "asset_cfg": SceneEntityCfg(ENTITY, body_names=_exact(bodies), preserve_order=True),
+      "ranges": kg,
+      "shared_random": False,
+    },
+  )
 
 
 def _corrupt_group(cfg: ManagerBasedRlEnvCfg, name: str, rand: RandomizationCfg) -> None:

@@ -4,6 +4,8 @@ Only what the env reads per step is moved to the device, in float16: upper joint
 velocities, K_u link positions and 6-D orientations, the two hand keypoint triples. The K_u
 keypoints are recomputed from the link poses (three fixed points per link), which halves what a
 frame costs: 248 bytes, so an AMASS-size library (7 M frames) takes 1.7 GB of device memory.
+A full-body reference (`full_body`, HOVER*) also moves the base state and the lower joint angles:
+280 bytes per frame, 1.96 GB for 7 M frames.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cwi.datasets.upper import Split, UpperBodyLibrary
+from cwi.datasets.upper import FULL_BODY_FEATURES, Split, UpperBodyLibrary
 
 DEVICE_FEATURES = ("joint_pos", "joint_vel", "body_pos", "body_rot6d", "hand_keypoints")
 CHUNK_FRAMES = 1 << 20
@@ -24,9 +26,21 @@ class UpperReference:
   """M_u (one split) on `device`: per-frame lookups by global frame index, as float32."""
 
   def __init__(
-    self, library: str | Path, split: Split = "train", device: str | torch.device = "cpu"
+    self,
+    library: str | Path,
+    split: Split = "train",
+    device: str | torch.device = "cpu",
+    full_body: bool = False,
   ) -> None:
+    """`full_body` also loads `FULL_BODY_FEATURES` (base state, lower joints: HOVER*)."""
     lib = UpperBodyLibrary(library, split)
+    missing = [f for f in FULL_BODY_FEATURES if full_body and f not in lib.features]
+    if missing:
+      raise ValueError(
+        f"{library}: M_u (format version {lib.version}) has no {missing}, which a full-body "
+        "reference needs; rebuild the dataset with this cwi (`cwi dataset build`; the synthetic "
+        "one rebuilds itself)"
+      )
     self.path = Path(library)
     self.device = torch.device(device)
     self.clip_names = lib.clip_names
@@ -35,7 +49,7 @@ class UpperReference:
     self.num_frames = lib.num_frames
     self.data: dict[str, torch.Tensor] = {}
     first = int(lib.manifest["split"][split]["frames"][0]) if split != "all" else 0
-    for name in DEVICE_FEATURES:
+    for name in DEVICE_FEATURES + (FULL_BODY_FEATURES if full_body else ()):
       shape = lib.feature(name).shape
       target = torch.empty(shape, dtype=torch.float16, device=self.device)
       for start, chunk in _read_rows(self.path / f"{name}.npy", first, first + shape[0]):

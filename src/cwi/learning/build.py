@@ -42,13 +42,15 @@ def build_multi_critic_ppo(
 ) -> MultiCriticPPO:
   # rsl_rl's runner and logger read these back from the cfg (PPO resolves them to None when off).
   cfg["algorithm"]["rnd_cfg"] = None
-  cfg["algorithm"]["symmetry_cfg"] = None
+  symmetry = cfg["algorithm"].setdefault("symmetry_cfg", None)
   alg_cfg = dict(cfg["algorithm"])
   alg_cfg.pop("class_name")
   cwi = {k: alg_cfg.pop(k) for k in CWI_FIELDS if k in alg_cfg}
   alg_cfg.pop("share_cnn_encoders", None)
   alg_cfg.pop("rnd_cfg", None)
-  alg_cfg.pop("symmetry_cfg", None)
+  # rsl_rl's Symmetry extension (a method's mirror augmentation / loss) gets the env, as rsl_rl's
+  # resolve_symmetry_config gives it; the cfg itself keeps only the names.
+  alg_cfg["symmetry_cfg"] = {**symmetry, "env": env} if symmetry else None
   distill = cwi.get("teacher_checkpoint") is not None
   sets = ["actor", "critic"] + ([TEACHER_OBS_SET] if distill else [])
   cfg["obs_groups"] = resolve_obs_groups(obs, cfg["obs_groups"], sets)

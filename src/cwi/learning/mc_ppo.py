@@ -180,10 +180,15 @@ class MultiCriticPPO(PPO):
     bc_lambda = self.bc.value(self.iteration) if self.bc is not None else 0.0
     updates = 0
     for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
+      original = batch.observations.batch_size[0]
+      if self.symmetry is not None:
+        # rsl_rl's mirror augmentation: the mini-batch gains the mirrored samples.
+        self.symmetry.augment_batch(batch, original)
       self.actor(batch.observations, stochastic_output=True)
       values = self.critic(batch.observations)
-      params = self.actor.output_distribution_params
-      entropy = self.actor.output_entropy
+      # KL, entropy and BC on the rollout's own samples (the mirrored ones have no old policy).
+      params = tuple(p[:original] for p in self.actor.output_distribution_params)
+      entropy = self.actor.output_entropy[:original]
       self._adapt_learning_rate(batch.old_distribution_params, params)
 
       surrogate = self._surrogate_loss(batch, normalize_per_group(batch.advantages))
@@ -196,9 +201,11 @@ class MultiCriticPPO(PPO):
       for name, v in zip(self._head_names(), value_losses, strict=True):
         terms[f"value_{name}"] = v
       if self.bc is not None:
-        imitation = bc_loss(self.actor.output_mean, batch.privileged_actions)
+        imitation = bc_loss(self.actor.output_mean[:original], batch.privileged_actions)
         loss = loss + bc_lambda * imitation
         terms["bc"] = imitation
+      if self.symmetry is not None:
+        loss = loss + self._symmetry_loss(batch, values, original, terms)
 
       if not torch.isfinite(loss):
         values = {k: float(v) for k, v in terms.items()}
@@ -226,6 +233,23 @@ class MultiCriticPPO(PPO):
     self.storage.clear()
     self.iteration += 1
     return out
+
+  def _symmetry_loss(
+    self, batch: Any, values: torch.Tensor, original: int, terms: dict[str, torch.Tensor]
+  ) -> torch.Tensor:
+    """rsl_rl's mirror loss on the actor's means and, with augmentation, its critic half (the
+    mirrored samples' values against the originals'), x the extension's coefficient; logged in
+    `terms`, and 0 when the extension only logs (`use_mirror_loss` False)."""
+    assert self.symmetry is not None
+    actor_loss = self.symmetry.compute_loss(self.actor, batch, original)
+    terms["symmetry"] = actor_loss
+    if not self.symmetry.use_mirror_loss:
+      return torch.zeros((), device=self.device)
+    if self.symmetry.use_data_augmentation:
+      critic_loss = (values[original:] - values[:original].detach()).pow(2).mean()
+      terms["symmetry_critic"] = critic_loss
+      actor_loss = actor_loss + critic_loss
+    return self.symmetry.mirror_loss_coeff * actor_loss
 
   def _surrogate_loss(self, batch: Any, advantages: torch.Tensor) -> torch.Tensor:
     """PPO's clipped surrogate on A = sum_i w_i A_i; `advantages` (B, heads) are normalised per

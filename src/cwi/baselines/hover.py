@@ -1,0 +1,167 @@
+"""HOVER*: a full-body imitation teacher distilled DAgger-style into a command-masked student.
+
+The paper (Sec. IV-B): "a teacher policy with privileged full-body state tracks MoCap, distilled
+into a DAgger-style student that consumes a 25-step proprioceptive history; we follow the
+original per-episode Bernoulli(0.5) mode x sparsity command masking applied separately to upper
+and lower body, with action-MSE as the distillation objective." Observations, reward terms and
+weights, PD gains are CWI's; what HOVER* changes (`configure_env`, `configure_agent`):
+
+Teacher (and the teacher / critic groups of the student's env, so the teacher checkpoint runs
+there). The M_u clips are full-body retargeted clips, and the teacher tracks all of it: its
+locomotion goal g_l is the clip's own base motion at the current frame (`base_state`: v_x, v_y,
+yaw rate, height, clamped to the command box; `LocomotionCommandCfg.source="reference"`) instead
+of a uniform draw; its observation also gets the lower joint reference (`lower_joint_pos`, a
+format-2 M_u feature), and a leg tracking reward `lower_dof_pos` of the same form and weight as
+the upper DoF term (exp(-|q_l - q_l^ref|^2 / sigma_q^2), weight 2.0, in the loco group). Episodes
+start as in CWI (legs from M_l, arms from the M_u frame): ours, HOVER starts from the clip.
+
+Student. Proprioception with a 25-frame history (CWI's student: 10) and HOVER's masked command:
+[hand keypoints (18), upper joint reference (17), g_l (4), lower joint reference (12)] times the
+per-episode masks of `cwi.env.masks` (plus the mask bits as inputs); the neck command stays as
+in every student. Distillation is pure BC with a constant lambda = 1 and no RL term: the student
+acts, the teacher's actions at the student's states are the labels, i.e. DAgger with the action
+MSE. The student samples from its Gaussian, whose std gets no gradient without the RL term, so
+it starts (and stays) at `DAGGER_ACTION_STD` (ours: HOVER's student acts on its own outputs).
+
+Both stages: one critic on the summed rewards and no AMP (HOVER has neither). The student's
+critic gets no gradient (rl_coef 0); it is started from the teacher's as in CWI's runs.
+
+Evaluation (`training=False`): the shared protocol's uniform goals (not the clip's: this is where
+"base commands beyond its training distribution" come in) and the deployable mask (both hands'
+keypoints and g_l on, joint references off; the upper joint references on for the student-joint
+variant), so HOVER* is scored on the inputs every other student gets.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+from mjlab.managers.observation_manager import ObservationTermCfg
+from mjlab.managers.reward_manager import RewardTermCfg
+from mjlab.managers.scene_entity_config import SceneEntityCfg
+
+from cwi.env import rewards as cwi_rewards
+from cwi.env.cfg import proprio_terms
+from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND, UpperReferenceCommand
+from cwi.env.masks import MASK_COMMAND, CommandMask, CommandMaskCfg
+from cwi.robots import get_robot
+
+if TYPE_CHECKING:
+  from mjlab.envs import ManagerBasedRlEnv, ManagerBasedRlEnvCfg
+
+HOVER_HISTORY = 25
+"""Proprioceptive frames of HOVER*'s student (the paper)."""
+DAGGER_ACTION_STD = 0.05
+"""The student's action std in its rollouts (ours; see the module docstring)."""
+LOWER_DOF_TERM = "lower_dof_pos"
+LOWER_REFERENCE_TERM = "lower_joint_reference"
+STUDENT_GROUPS = ("student", "student_joint")
+MASKED_COMMAND_TERM = "masked_command"
+MASK_TERM = "command_mask"
+
+
+def _upper(env: ManagerBasedRlEnv) -> UpperReferenceCommand:
+  return env.command_manager.get_term(UPPER_COMMAND)
+
+
+# Observation and reward terms.
+
+
+def lower_joint_reference(env: ManagerBasedRlEnv) -> torch.Tensor:
+  """(N, len(lower_joints)) the reference clip's leg joint angles at the current frame."""
+  return _upper(env).ref["lower_joint_pos"]
+
+
+def masked_command(env: ManagerBasedRlEnv) -> torch.Tensor:
+  """(N, 18 + 17 + 4 + 12 on Oli) HOVER's command vector times the episode's masks."""
+  upper = _upper(env)
+  mask: CommandMask = env.command_manager.get_term(MASK_COMMAND)
+  full = torch.cat(
+    [
+      upper.hand_keypoints,
+      upper.joint_pos,
+      env.command_manager.get_command(LOCO_COMMAND),
+      upper.ref["lower_joint_pos"],
+    ],
+    dim=-1,
+  )
+  return full * mask.value_mask
+
+
+def command_mask(env: ManagerBasedRlEnv) -> torch.Tensor:
+  """(N, M) the mask bits themselves (which commands are real and which are zeroed)."""
+  return env.command_manager.get_command(MASK_COMMAND)
+
+
+def lower_dof_pos_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
+  """exp(-|q_l - q_l^ref|^2 / sigma_q^2): the upper DoF kernel on the legs."""
+  q = env.scene["robot"].data.joint_pos[:, asset_cfg.joint_ids]
+  return cwi_rewards.upper_dof_pos_reward(q, _upper(env).ref["lower_joint_pos"])
+
+
+# The method's hooks.
+
+
+def configure_env(env_cfg: ManagerBasedRlEnvCfg, stage: str, training: bool) -> None:
+  """HOVER*'s changes to a CWI task cfg, in place (see the module docstring)."""
+  if stage not in ("teacher", "student"):
+    raise ValueError(f"HOVER* stage must be 'teacher' or 'student', got {stage!r}")
+  upper = env_cfg.commands[UPPER_COMMAND]
+  spec = get_robot(upper.robot)
+  upper.full_body = True
+  if training:
+    env_cfg.commands[LOCO_COMMAND].source = "reference"
+  for name in ("teacher", "critic"):
+    env_cfg.observations[name].terms[LOWER_REFERENCE_TERM] = ObservationTermCfg(
+      func=lower_joint_reference
+    )
+  weight = {t.name: t.weight for t in cwi_rewards.PAPER_REWARD_TERMS}["upper_dof_pos"]
+  env_cfg.rewards[LOWER_DOF_TERM] = RewardTermCfg(
+    func=lower_dof_pos_term,
+    weight=weight,
+    params={
+      "asset_cfg": SceneEntityCfg("robot", joint_names=spec.lower_joints, preserve_order=True)
+    },
+  )
+  groups = [g for g in STUDENT_GROUPS if g in env_cfg.observations]
+  if stage == "student" and groups:
+    if len(groups) > 1:
+      raise ValueError(f"a HOVER* student env has one student group, found {groups}")
+    _student_interface(env_cfg, groups[0], upper.robot, training)
+
+
+def _student_interface(
+  env_cfg: ManagerBasedRlEnvCfg, group_name: str, robot: str, training: bool
+) -> None:
+  """The student group: 25-frame proprioception, the masked command and its bits, the neck."""
+  group = env_cfg.observations[group_name]
+  proprio = {}
+  for name in proprio_terms(get_robot(robot)):
+    # The existing term cfgs keep the noise and delay randomisation put on them.
+    term = group.terms[name]
+    term.history_length = HOVER_HISTORY
+    proprio[name] = term
+  rest = {k: v for k, v in group.terms.items() if k == "head_command"}
+  group.terms = {
+    **proprio,
+    MASKED_COMMAND_TERM: ObservationTermCfg(func=masked_command),
+    MASK_TERM: ObservationTermCfg(func=command_mask),
+    **rest,
+  }
+  mask = CommandMaskCfg(robot=robot, training=training, upper_joints=group_name == "student_joint")
+  # The upper reference stays last (its reset reads the other commands).
+  commands = {k: v for k, v in env_cfg.commands.items() if k != UPPER_COMMAND}
+  env_cfg.commands = {
+    **commands,
+    MASK_COMMAND: mask,
+    UPPER_COMMAND: env_cfg.commands[UPPER_COMMAND],
+  }
+
+
+def configure_agent(runner_cfg: dict, stage: str) -> None:
+  """The student's rollout action std (see `DAGGER_ACTION_STD`)."""
+  if stage == "student":
+    dist = runner_cfg["actor"].get("distribution_cfg")
+    if dist is not None:
+      runner_cfg["actor"]["distribution_cfg"] = {**dist, "init_std": DAGGER_ACTION_STD}
