@@ -214,3 +214,12 @@ def test_homie_trains_two_iterations_and_is_evaluated(tmp_path, oli_dataset) -> 
   )
   assert 0.0 <= scores["metrics"]["SR"] <= 100.0
   assert scores["metrics"]["p_err_mm"] is not None
+  # Its policy drives the legs only: export refuses it by name instead of writing a broken file.
+  from cwi.deploy.export import ExportOptions, export_policy
+
+  with pytest.raises(ValueError, match="acts on 12 of the 31 joints"):
+    export_policy(
+      ExportOptions(str(result.checkpoint), out=str(tmp_path / "x"), dataset=str(oli_dataset)),
+      log=lambda _: None,
+    )
+  assert not (tmp_path / "x").exists()

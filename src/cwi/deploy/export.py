@@ -75,8 +75,17 @@ def export_policy(options: ExportOptions, log: Callable[[str], None] = print) ->
     layout = observation_layout(env, group)
     step_dt = env.step_dt
     scene = scene_spec(env)
+    policy_actions = env.action_manager.total_action_dim
   finally:
     env.close()
+  if policy_actions != get_robot(robot).num_actions:
+    # HOMIE*: the policy drives the legs only; its upper body is PD-held to the references,
+    # which a deploy program would have to supply as joint targets: not a deployable student.
+    raise ValueError(
+      f"{checkpoint}: its method '{method_of_checkpoint(checkpoint)}' acts on "
+      f"{policy_actions} of the {get_robot(robot).num_actions} joints; cwi export writes "
+      "whole-body policies (every joint in the action)"
+    )
   obs_td = TensorDict(obs, batch_size=[1])
   actor = load_actor(
     checkpoint,
