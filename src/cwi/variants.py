@@ -1,8 +1,9 @@
 """Every method of the paper's studies as data: what `cwi train --method NAME` changes.
 
 The ablations (Tab. II) differ from the full method in one switch each and share everything else
-(observations, reward terms and weights, PD gains). The baselines (HOVER*, FALCON*, HOMIE*) need
-their own training structure and are listed here with what they need, not yet runnable.
+(observations, reward terms and weights, PD gains). The baselines of the comparison (Fig. 4) bring
+their own structure through the `configure_env` / `configure_agent` hooks: HOVER* and HOMIE* in
+`cwi.baselines`, FALCON*'s dual-agent learner in `cwi.learning.dual_agent`.
 """
 
 from __future__ import annotations
@@ -144,6 +145,11 @@ def method(name: str) -> Method:
   if not m.implemented:
     raise NotImplementedError(f"method '{name}' is not implemented yet: it needs {m.missing}")
   return m
+
+
+def stage_of_variant(variant: str) -> str:
+  """The training stage a task variant belongs to: teacher, or student (student, student_joint)."""
+  return "teacher" if variant == "teacher" else "student"
 
 
 def configure_env(name: str, env_cfg: Any, stage: str, training: bool) -> None:

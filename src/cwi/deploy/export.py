@@ -54,7 +54,7 @@ def export_policy(options: ExportOptions, log: Callable[[str], None] = print) ->
   from cwi.evaluation.protocol import method_of_checkpoint, task_of_checkpoint
   from cwi.learning.build import load_actor
   from cwi.robots import get_robot
-  from cwi.variants import configure_env
+  from cwi.variants import configure_env, stage_of_variant
 
   checkpoint = Path(options.checkpoint)
   if not checkpoint.is_file():
@@ -67,8 +67,7 @@ def export_policy(options: ExportOptions, log: Callable[[str], None] = print) ->
   # The layout does not depend on the data; a dataset is needed to build the env at all.
   cfg.commands[UPPER_COMMAND].dataset = options.dataset
   # A baseline's own observation layout (HOVER*'s masked command), as `cwi eval` builds it.
-  stage = "teacher" if variant == "teacher" else "student"
-  configure_env(method_of_checkpoint(checkpoint), cfg, stage, training=False)
+  configure_env(method_of_checkpoint(checkpoint), cfg, stage_of_variant(variant), training=False)
   env = CwiRlEnv(cfg, device="cpu")
   try:
     obs = env.observation_manager.compute()

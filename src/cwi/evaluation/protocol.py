@@ -70,7 +70,7 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
   from cwi.env.tasks import parse_task_id
   from cwi.evaluation import metrics
   from cwi.learning.build import load_actor
-  from cwi.variants import configure_env
+  from cwi.variants import configure_env, stage_of_variant
 
   checkpoint = Path(options.checkpoint)
   if not checkpoint.is_file():
@@ -93,7 +93,7 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
   # One goal per episode, so each episode is scored against one curated clip kind.
   cfg.commands[LOCO_COMMAND].resampling_time_range = (1.0e9, 1.0e9)
   # The method's own actions / observations (a baseline's); the protocol above stays shared.
-  configure_env(method_of_checkpoint(checkpoint), cfg, _stage_of(variant), training=False)
+  configure_env(method_of_checkpoint(checkpoint), cfg, stage_of_variant(variant), training=False)
   env = RslRlVecEnvWrapper(CwiRlEnv(cfg, device=options.device))
   try:
     base = env.unwrapped
@@ -136,10 +136,6 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
   log(format_table(result))
   log(f"written: {out}")
   return result
-
-
-def _stage_of(variant: str) -> str:
-  return "teacher" if variant == "teacher" else "student"
 
 
 def rollout(env, policy, steps: int) -> dict[str, np.ndarray]:

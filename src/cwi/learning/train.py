@@ -43,8 +43,9 @@ STUDENT_TASK_VARIANT = {"deploy": "student", "joint": "student_joint"}
 class TrainOptions:
   stage: Stage = "teacher"
   method: str = "cwi"
-  """The method of the paper's studies (`cwi.variants.METHODS`): cwi, no-mc, no-distill,
-  single-amp, no-amp; its switches override the options below."""
+  """The method of the paper's studies (`cwi.variants.METHODS`): cwi; the ablations no-mc,
+  no-distill, single-amp, no-amp, no-amass-up; the baselines hover, falcon, homie (falcon and
+  homie are single-stage: `cwi train student`). Its switches override the options below."""
   robot: str = "oli"
   variant: StudentVariant = "deploy"
   """Student only: deploy (hand keypoints) or joint (plus the 17 upper joint references)."""
