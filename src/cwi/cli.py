@@ -18,6 +18,7 @@ warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=Fu
 from cwi.demo import DemoOptions  # noqa: E402
 from cwi.deploy.export import ExportOptions  # noqa: E402
 from cwi.deploy.sim2sim import Sim2simOptions  # noqa: E402
+from cwi.deploy.teleop import TeleopOptions  # noqa: E402
 from cwi.env.play import PlayOptions  # noqa: E402
 from cwi.evaluation.experiment import ExperimentOptions  # noqa: E402
 from cwi.evaluation.protocol import EvalOptions  # noqa: E402
@@ -500,6 +501,21 @@ class Sim2sim:
 
 
 @dataclass
+class Teleop:
+  """Serve the WebXR teleoperation page (Meta Quest: headset + two controllers) or read the
+  keyboard, and print the commands a policy would get (calibration, dead-man, 200 ms hold).
+  To drive a simulated robot: `cwi sim2sim --export DIR --commands teleop`."""
+
+  options: Annotated[TeleopOptions, tyro.conf.OmitArgPrefixes]
+
+  def run(self) -> int:
+    from cwi.deploy.teleop import run_teleop
+
+    run_teleop(self.options)
+    return 0
+
+
+@dataclass
 class Experiment:
   """Train every method of a study (ablation: cwi, no-mc, no-distill, single-amp, no-amp,
   no-amass-up; comparison: cwi vs HOVER*, FALCON*, HOMIE*), evaluate each deployable student
@@ -541,6 +557,7 @@ COMMANDS: dict[str, type] = {
   "compare": Compare,
   "export": Export,
   "sim2sim": Sim2sim,
+  "teleop": Teleop,
   "experiment": Experiment,
   "demo": Demo,
 }

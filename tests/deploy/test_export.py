@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import onnxruntime as ort
+import pytest
 import torch
 
 from cwi.cli import main
@@ -30,6 +31,12 @@ def test_export_matches_torch_and_describes_the_policy(tmp_path, oli_dataset, ol
   assert layout["group"] == "teacher" and layout["size"] == 295
   assert sum(t["size"] for t in layout["terms"]) == layout["size"]
   assert meta["control_period_s"] == spec.policy_dt
+  # The teleop's geometry is in the metadata: a deploy machine needs no robot model for it.
+  from cwi.deploy.teleop import TeleopConfig
+
+  from_export, from_spec = TeleopConfig.from_metadata(meta), TeleopConfig.from_spec(spec)
+  assert np.allclose(from_export.neutral_hand_pos, from_spec.neutral_hand_pos)
+  assert from_export.arm_length == pytest.approx(from_spec.arm_length)
   # The scene sim2sim runs loads in plain MuJoCo with every policy joint.
   import mujoco
 

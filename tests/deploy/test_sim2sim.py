@@ -473,3 +473,23 @@ def test_mjcf_without_a_joint_is_named(student_export, tmp_path) -> None:
     Sim2sim(Sim2simOptions(export=str(student_export), mjcf=str(mjcf)))
   with pytest.raises(FileNotFoundError, match=r"nothing\.xml"):
     Sim2sim(Sim2simOptions(export=str(student_export), mjcf=str(tmp_path / "nothing.xml")))
+
+
+def test_sim2sim_runs_without_torch_mjlab_or_warp(student_export, tmp_path) -> None:
+  """A deploy machine needs numpy, mujoco and onnxruntime only: with torch, mjlab and warp made
+  unimportable, the exported policy still runs."""
+  import subprocess
+  import sys
+
+  log = tmp_path / "log.json"
+  script = (
+    "import sys\n"
+    "for m in ('torch', 'mjlab', 'warp'): sys.modules[m] = None\n"
+    "from cwi.deploy.sim2sim import Sim2simOptions, run_sim2sim\n"
+    f"out = run_sim2sim(Sim2simOptions(export={str(student_export)!r}, duration_s=0.5, "
+    f"quiet=True, log_file={str(log)!r}), log=lambda _: None)\n"
+    "print('ok', len(out['falls']))\n"
+  )
+  done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+  assert done.returncode == 0, done.stderr
+  assert done.stdout.strip().startswith("ok") and log.is_file()

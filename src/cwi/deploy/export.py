@@ -241,6 +241,7 @@ def check_onnx(onnx_bytes: bytes, actor, obs_size: int, samples: int = 16) -> fl
 def metadata(
   robot: str, task: str, layout: dict, step_dt: float, checkpoint: Path, max_error: float
 ) -> dict:
+  from cwi.deploy.teleop.mapping import teleop_geometry
   from cwi.env.cfg import FALL_HEIGHT_MARGIN_M, FALL_ORIENTATION_RAD
   from cwi.evaluation.protocol import provenance
   from cwi.robots import get_robot
@@ -286,6 +287,7 @@ def metadata(
       {"side": f.side, "site": f.site, "body": f.body, "keypoint_offsets": f.keypoint_offsets}
       for f in spec.hand_frames
     ],
+    "teleop": teleop_geometry(spec),
     "checkpoint": provenance(checkpoint),
     "onnx_check_max_abs_error": max_error,
   }

@@ -1,0 +1,123 @@
+"""The whole path without a headset: headless Chromium loads the page in test-input mode
+(`/?test=1`), which streams the scripted trajectory over the WebSocket; the commands a 50 Hz
+polling loop gets from `command(t)` follow it (the v_x ramp, the hand sinusoids scaled to the
+robot, the head turn) and hold while the script releases the dead-man."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cwi.deploy.teleop.mapping import SHOULDER_PER_EYE_HEIGHT, TeleopConfig, apply_deadzone
+from cwi.deploy.teleop.server import TeleopServer
+from cwi.deploy.teleop.testing import (
+  TEST_AMPLITUDE,
+  TEST_EYE_HEIGHT,
+  TEST_HAND_HEIGHT,
+  TEST_HEAD_PERIOD_S,
+  TEST_HEAD_YAW,
+  TEST_PERIOD_S,
+  TEST_RAMP_S,
+  TEST_RELEASE_S,
+  TEST_START_S,
+  synthetic_metadata,
+)
+
+CHROMIUM = Path("/usr/bin/chromium")
+FLAGS = (
+  "--headless",
+  "--no-sandbox",
+  "--disable-gpu",
+  "--disable-quic",
+  "--no-first-run",
+  "--disable-background-networking",
+  "--disable-component-update",
+  "--disable-sync",
+)
+START_TIMEOUT_S = 40.0
+"""Chromium's start on a loaded machine, plus the script's 6 s."""
+
+pytestmark = pytest.mark.skipif(
+  not CHROMIUM.exists(), reason=f"headless browser test needs Chromium at {CHROMIUM}"
+)
+
+
+@contextmanager
+def chromium(url: str, profile: Path) -> Iterator[subprocess.Popen]:
+  process = subprocess.Popen(
+    [str(CHROMIUM), *FLAGS, f"--user-data-dir={profile}", url],
+    stdout=subprocess.DEVNULL,
+    stderr=subprocess.DEVNULL,
+    start_new_session=True,  # its own process group: stopped with all its helpers below
+  )
+  try:
+    yield process
+  finally:
+    os.killpg(process.pid, signal.SIGTERM)
+    try:
+      process.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+      os.killpg(process.pid, signal.SIGKILL)
+      process.wait(timeout=10)
+
+
+def test_page_test_input_drives_the_polled_commands(tmp_path):
+  config = TeleopConfig.from_metadata(synthetic_metadata())
+  samples = []  # (script time after the still start u, command)
+  with (
+    TeleopServer(config, port=0) as server,
+    chromium(f"http://127.0.0.1:{server.port}/?test=1", tmp_path / "profile"),
+  ):
+    start = time.monotonic()
+    while time.monotonic() - start < START_TIMEOUT_S:
+      command = server.command(time.monotonic() - start)
+      t_client = command.extra["t_client"]
+      if math.isfinite(t_client):
+        samples.append((t_client - TEST_START_S, command))
+        if t_client - TEST_START_S > TEST_RELEASE_S[1] - 0.05:
+          break
+      time.sleep(0.02)
+    counters = dict(server.counters)
+  assert samples, f"the page streamed nothing in {START_TIMEOUT_S} s (counters {counters})"
+  assert samples[-1][0] > TEST_RELEASE_S[1] - 0.05, f"stream stopped early ({counters})"
+  assert counters["rejected"] == 0 and counters["calibrations"] == 1
+
+  scale = config.arm_length / (TEST_EYE_HEIGHT * SHOULDER_PER_EYE_HEIGHT - TEST_HAND_HEIGHT)
+  neutral = config.neutral_hand_keypoints.reshape(2, 3, 3)
+  active = [(u, c) for u, c in samples if 1.0 <= u < TEST_RELEASE_S[0] - 0.1]
+  assert len(active) > 100, len(active)  # about 50 Hz for 3.9 s
+  left_z, right_x = [], []
+  for u, command in active:
+    assert not command.hold, (u, command.status)
+    wave = scale * TEST_AMPLITUDE * math.sin(2 * math.pi * u / TEST_PERIOD_S)
+    ramp = apply_deadzone(min(u / TEST_RAMP_S, 1.0), config.deadzone) * 1.0
+    assert command.loco[0] == pytest.approx(ramp, abs=0.12), u
+    np.testing.assert_allclose(command.loco[1:3], 0.0, atol=1e-9)
+    hands = command.hand_keypoints.reshape(2, 3, 3) - neutral
+    np.testing.assert_allclose(hands[0, :, 2], wave, atol=0.05, err_msg=f"left z at u={u:.2f}")
+    np.testing.assert_allclose(hands[1, :, 0], wave, atol=0.05, err_msg=f"right x at u={u:.2f}")
+    np.testing.assert_allclose(hands[0, :, :2], 0.0, atol=1e-6)
+    np.testing.assert_allclose(hands[1, :, 1:], 0.0, atol=1e-6)
+    yaw = TEST_HEAD_YAW * math.sin(2 * math.pi * u / TEST_HEAD_PERIOD_S)
+    assert command.head[0] == pytest.approx(yaw, abs=0.06), u
+    assert command.head[1] == pytest.approx(0.0, abs=1e-6)
+    left_z.append(hands[0, 0, 2])
+    right_x.append(hands[1, 0, 0])
+  # The hands really moved (not just a held neutral within tolerance), and v_x ramped up.
+  assert max(left_z) > 0.8 * scale * TEST_AMPLITUDE and min(left_z) < -0.8 * scale * TEST_AMPLITUDE
+  assert max(right_x) > 0.8 * scale * TEST_AMPLITUDE
+  vx = [c.loco[0] for _, c in active]
+  assert vx[-1] > 0.9 and all(b >= a - 1e-9 for a, b in itertools.pairwise(vx))
+  released = [c for u, c in samples if TEST_RELEASE_S[0] + 0.1 <= u < TEST_RELEASE_S[1] - 0.05]
+  assert released and all(c.hold and "dead-man" in c.status for c in released)
+  assert all(c.loco[0] == 0.0 for c in released)

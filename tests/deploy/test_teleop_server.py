@@ -1,0 +1,294 @@
+"""The teleop server as the control loop sees it: the watchdog and the dead-man hold, the token
+for non-loopback binds, one controlling client, the page over HTTP, TLS, and fuzzed frames that
+are counted as rejected without ever hurting the server."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import shutil
+import ssl
+import subprocess
+import time
+import urllib.error
+import urllib.request
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from websockets.exceptions import ConnectionClosed, InvalidStatus
+from websockets.sync.client import connect
+
+from cwi.deploy.teleop import TeleopOptions, load_config, open_source, run_teleop
+from cwi.deploy.teleop.mapping import TeleopConfig
+from cwi.deploy.teleop.messages import MessageError, parse_message
+from cwi.deploy.teleop.server import MAX_FRAME_BYTES, TeleopServer
+from cwi.deploy.teleop.testing import scripted_message, synthetic_metadata
+
+CALIBRATE = json.dumps({"v": 1, "type": "calibrate"})
+TOLERANCE_S = 0.15
+"""Scheduling slack on a loaded 2-core machine, on top of the 200 ms timeout."""
+
+
+@pytest.fixture(scope="module")
+def config() -> TeleopConfig:
+  return TeleopConfig.from_metadata(synthetic_metadata())
+
+
+def wait_for(predicate, timeout: float = 3.0) -> None:
+  deadline = time.monotonic() + timeout
+  while not predicate():
+    if time.monotonic() > deadline:
+      raise AssertionError("condition not met in time")
+    time.sleep(0.005)
+
+
+def stream(ws, server: TeleopServer, start_s: float, frames: int, grip: float = 1.0) -> float:
+  """`frames` scripted xr frames at 50 Hz, polling the server like a control loop; returns
+  when (time.monotonic()) the last one was sent."""
+  sent = math.nan
+  for i in range(frames):
+    message = scripted_message(start_s + 0.02 * i)
+    for side in ("left", "right"):
+      message[side]["buttons"][1] = grip
+    ws.send(json.dumps(message))
+    sent = time.monotonic()
+    server.command(start_s + 0.02 * i)
+    time.sleep(0.02)
+  return sent
+
+
+def test_watchdog_holds_within_200_ms_and_on_disconnect(config):
+  with TeleopServer(config, port=0) as server:
+    assert server.command(0.0).hold and "no client" in server.command(0.0).status
+    with connect(server.ws_url) as ws:
+      ws.send(CALIBRATE)
+      last_sent = stream(ws, server, 1.2, 25)
+      wait_for(lambda: server.counters["received"] == 26)
+      before = server.command(2.0)
+      assert not before.hold and before.status == "teleop" and before.extra["calibrated"]
+      assert before.loco[0] > 0.0
+      t = 2.0
+      while not (held := server.command(t)).hold:
+        t += 0.005
+        time.sleep(0.005)
+      elapsed = time.monotonic() - last_sent
+      assert 0.2 <= elapsed <= 0.2 + TOLERANCE_S, elapsed
+      assert "no input for" in held.status
+      np.testing.assert_allclose(held.loco, [0.0, 0.0, 0.0, before.loco[3]])
+      np.testing.assert_allclose(held.hand_keypoints, before.hand_keypoints, atol=0.02)
+      # Fresh input releases the hold; closing the connection holds again.
+      stream(ws, server, 2.0, 5)
+      assert not server.command(2.2).hold
+    closed = time.monotonic()
+    wait_for(lambda: server.command(2.3).hold, timeout=0.2 + TOLERANCE_S)
+    assert time.monotonic() - closed <= 0.2 + TOLERANCE_S
+    assert "no client" in server.command(2.4).status
+
+
+def test_deadman_released_holds_and_status_frames_say_so(config):
+  with TeleopServer(config, port=0) as server, connect(server.ws_url) as ws:
+    ws.send(CALIBRATE)
+    stream(ws, server, 1.0, 10, grip=0.0)
+    command = server.command(1.3)
+    assert command.hold and "dead-man" in command.status
+    status = None
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline:
+      frame = json.loads(ws.recv(timeout=1.0))
+      if frame["type"] == "status" and frame["received"] >= 11:
+        status = frame
+        break
+    assert status is not None and status["hold"] and "dead-man" in status["status"]
+    stream(ws, server, 1.2, 10, grip=1.0)
+    assert not server.command(1.5).hold
+
+
+def test_non_loopback_bind_needs_a_token(config):
+  with pytest.raises(ValueError, match="needs --token"):
+    TeleopServer(config, host="0.0.0.0", port=0)
+  with pytest.raises(ValueError, match="needs --token"):
+    TeleopServer(config, host="robot.local", port=0, token="")
+  with TeleopServer(config, host="0.0.0.0", port=0, token="s3cret") as server:
+    assert "token=s3cret" in server.url
+    base = f"ws://127.0.0.1:{server.port}/ws"
+    for url in (base, base + "?token=wrong", base + "?token="):
+      with pytest.raises(InvalidStatus) as error, connect(url):
+        pass
+      assert error.value.response.status_code == 403
+    assert server.counters["refused"] == 3
+    with connect(base + "?token=s3cret") as ws:
+      ws.send(json.dumps(scripted_message(0.0)))
+      wait_for(lambda: server.counters["received"] == 1)
+
+
+def test_one_client_controls_and_the_page_is_served(config):
+  with TeleopServer(config, port=0) as server, connect(server.ws_url) as first:
+    with connect(server.ws_url) as second:
+      error = json.loads(second.recv(timeout=2.0))
+      assert error["type"] == "error" and "already connected" in error["error"]
+      with pytest.raises(ConnectionClosed):
+        second.recv(timeout=2.0)
+    first.send(json.dumps(scripted_message(0.0)))
+    wait_for(lambda: server.counters["received"] == 1)
+    page = urllib.request.urlopen(f"http://127.0.0.1:{server.port}/?test=1", timeout=5)
+    assert page.headers["Content-Type"].startswith("text/html")
+    assert b"teleop.js" in page.read()
+    script = urllib.request.urlopen(f"http://127.0.0.1:{server.port}/teleop.js", timeout=5)
+    assert script.headers["Content-Type"].startswith("text/javascript")
+    assert b"immersive-vr" in script.read()
+    with pytest.raises(urllib.error.HTTPError, match="404"):
+      urllib.request.urlopen(f"http://127.0.0.1:{server.port}/../secrets", timeout=5)
+
+
+def test_oversized_frame_closes_only_that_connection(config):
+  with TeleopServer(config, port=0) as server:
+    with connect(server.ws_url, max_size=None) as ws:
+      ws.send("x" * (MAX_FRAME_BYTES + 1))
+      with pytest.raises(ConnectionClosed):
+        while True:
+          ws.recv(timeout=2.0)
+    wait_for(lambda: server.counters["rejected"] == 1)
+    with connect(server.ws_url) as ws:
+      ws.send(json.dumps(scripted_message(0.0)))
+      wait_for(lambda: server.counters["received"] == 1)
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is not installed")
+def test_tls(config, tmp_path):
+  cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+  subprocess.run(
+    ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj",
+     "/CN=localhost", "-keyout", str(key), "-out", str(cert)],
+    check=True, capture_output=True,
+  )  # fmt: skip
+  with pytest.raises(ValueError, match="both --certfile and --keyfile"):
+    TeleopServer(config, port=0, certfile=str(cert))
+  client = ssl.create_default_context(cafile=str(cert))
+  client.check_hostname = False
+  with TeleopServer(config, port=0, certfile=str(cert), keyfile=str(key)) as server:
+    assert server.url.startswith("https://") and server.ws_url.startswith("wss://")
+    with connect(server.ws_url, ssl=client) as ws:
+      ws.send(json.dumps(scripted_message(0.0)))
+      wait_for(lambda: server.counters["received"] == 1)
+
+
+# Fuzzing over a live connection: every frame is counted exactly once, as received if the
+# validator accepts it and as rejected (with an error frame) otherwise.
+
+json_values = st.recursive(
+  st.none()
+  | st.booleans()
+  | st.integers()
+  | st.floats(allow_nan=True, allow_infinity=True)
+  | st.text(max_size=10),
+  lambda children: (
+    st.lists(children, max_size=5)
+    | st.dictionaries(
+      st.sampled_from(["v", "type", "t", "head", "left", "pos", "quat"]) | st.text(max_size=5),
+      children,
+      max_size=5,
+    )
+  ),
+  max_leaves=25,
+)
+
+
+def _mutations():
+  valid = scripted_message(1.0)
+  return st.builds(
+    lambda key, value: json.dumps({**valid, key: value}, allow_nan=True),
+    st.sampled_from(sorted(valid)),
+    json_values,
+  )
+
+
+frames = (
+  json_values.map(lambda v: json.dumps(v, allow_nan=True))
+  | _mutations()
+  | st.binary(max_size=256)
+  | st.just("[" * 5000)
+  | st.just(json.dumps({"v": 1, "type": "xr", "t": 0, "head": {"pos": list(range(100_000))}}))
+  | st.just(json.dumps(scripted_message(1.0)))
+)
+
+
+@pytest.fixture(scope="module")
+def fuzz_target(config):
+  with TeleopServer(config, port=0) as server, connect(server.ws_url) as ws:
+    ws.send(CALIBRATE)
+    yield server, ws
+
+
+@settings(
+  max_examples=150,
+  deadline=None,
+  suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+@given(frame=frames)
+def test_fuzzed_frames_are_counted_and_never_hurt_the_server(fuzz_target, frame):
+  server, ws = fuzz_target
+  before = dict(server.counters)
+  try:
+    parse_message(frame)
+    valid = True
+  except MessageError:
+    valid = False
+  ws.send(frame)
+  key = "received" if valid else "rejected"
+  wait_for(lambda: server.counters[key] == before[key] + 1)
+  # Each rejected frame is answered by an error frame (status frames come in between).
+  kinds = []
+  while not valid and "error" not in kinds:
+    kinds.append(json.loads(ws.recv(timeout=2.0))["type"])
+  assert server.counters["received"] + server.counters["rejected"] == (
+    before["received"] + before["rejected"] + 1
+  )
+  command = server.command(time.monotonic())
+  assert np.all(np.isfinite(command.loco)) and np.all(np.isfinite(command.hand_keypoints))
+
+
+def test_server_still_serves_after_the_fuzzing(fuzz_target):
+  server, ws = fuzz_target
+  assert server.counters["rejected"] > 0
+  stream(ws, server, 1.0, 5)
+  assert not server.command(time.monotonic()).hold
+  deadline = time.monotonic() + 0.5
+  kinds = set()
+  with contextlib.suppress(TimeoutError):
+    while time.monotonic() < deadline:
+      kinds.add(json.loads(ws.recv(timeout=0.2))["type"])
+  assert kinds <= {"status", "error"} and "status" in kinds
+
+
+def test_run_teleop_serves_from_an_export_and_prints_commands(tmp_path):
+  policy = tmp_path / "export" / "policy.json"
+  policy.parent.mkdir()
+  policy.write_text(json.dumps(synthetic_metadata()))
+  options = TeleopOptions(policy=str(policy.parent), port=0, duration_s=0.3, print_every_s=0.1)
+  assert load_config(options).arm_length == 0.5
+  lines: list[str] = []
+  run_teleop(options, log=lines.append)
+  assert lines[0].startswith("teleop page: http://localhost:") and "adb reverse" in lines[1]
+  assert any("HOLD" in line and "no client connected" in line for line in lines[2:])
+  with pytest.raises(FileNotFoundError, match=r"policy\.json"):
+    load_config(TeleopOptions(policy=str(tmp_path / "missing")))
+  with pytest.raises(ValueError, match="needs --token"):
+    open_source(TeleopOptions(policy=str(policy), host="0.0.0.0"))
+
+
+def test_a_client_that_never_reads_does_not_stall_the_server(config):
+  with (
+    TeleopServer(config, port=0) as server,
+    connect(server.ws_url, max_queue=1, close_timeout=0.5) as ws,
+  ):
+    for _ in range(300):
+      ws.send("not json")
+    wait_for(lambda: server.counters["rejected"] == 300)
+    ws.send(CALIBRATE)
+    stream(ws, server, 1.0, 5)
+    wait_for(lambda: server.counters["received"] == 6)
+    assert not server.command(1.2).hold
+    assert server.counters["dropped_replies"] > 0
