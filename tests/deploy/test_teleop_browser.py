@@ -1,16 +1,19 @@
 """The whole path without a headset: headless Chromium loads the page in test-input mode
 (`/?test=1`), which streams the scripted trajectory over the WebSocket; the commands a 50 Hz
 polling loop gets from `command(t)` follow it (the v_x ramp, the hand sinusoids scaled to the
-robot, the head turn) and hold while the script releases the dead-man."""
+robot, the head turn) and hold while the script releases the dead-man; the page itself shows the
+state (read from its DOM over Chromium's DevTools protocol): following, then holding."""
 
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import os
 import signal
 import subprocess
 import time
+import urllib.request
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -43,6 +46,7 @@ FLAGS = (
   "--disable-background-networking",
   "--disable-component-update",
   "--disable-sync",
+  "--remote-debugging-port=0",  # the port goes to <profile>/DevToolsActivePort
 )
 START_TIMEOUT_S = 40.0
 """Chromium's start on a loaded machine, plus the script's 6 s."""
@@ -71,20 +75,47 @@ def chromium(url: str, profile: Path) -> Iterator[subprocess.Popen]:
       process.wait(timeout=10)
 
 
+def page_state(profile: Path) -> str:
+  """The class of the page's state banner (active / hold / off), read over DevTools."""
+  from websockets.sync.client import connect
+
+  port = int((profile / "DevToolsActivePort").read_text().split()[0])
+  with urllib.request.urlopen(f"http://127.0.0.1:{port}/json", timeout=5) as reply:
+    page = next(t for t in json.load(reply) if t["type"] == "page")
+  request = {
+    "id": 1,
+    "method": "Runtime.evaluate",
+    "params": {"expression": "document.getElementById('state').className", "returnByValue": True},
+  }
+  with connect(page["webSocketDebuggerUrl"], open_timeout=5) as devtools:
+    devtools.send(json.dumps(request))
+    while True:
+      message = json.loads(devtools.recv(timeout=5))
+      if message.get("id") == 1:
+        return message["result"]["result"]["value"]
+
+
 def test_page_test_input_drives_the_polled_commands(tmp_path):
   config = TeleopConfig.from_metadata(synthetic_metadata())
   samples = []  # (script time after the still start u, command)
+  shown = {}  # what the page's banner showed: while following, and while the dead-man is off
+  profile = tmp_path / "profile"
   with (
     TeleopServer(config, port=0) as server,
-    chromium(f"http://127.0.0.1:{server.port}/?test=1", tmp_path / "profile"),
+    chromium(f"http://127.0.0.1:{server.port}/?test=1", profile),
   ):
     start = time.monotonic()
     while time.monotonic() - start < START_TIMEOUT_S:
       command = server.command(time.monotonic() - start)
       t_client = command.extra["t_client"]
       if math.isfinite(t_client):
-        samples.append((t_client - TEST_START_S, command))
-        if t_client - TEST_START_S > TEST_RELEASE_S[1] - 0.05:
+        u = t_client - TEST_START_S
+        samples.append((u, command))
+        if u > 2.0 and "following" not in shown:
+          shown["following"] = page_state(profile)
+        if u > TEST_RELEASE_S[0] + 0.2 and "released" not in shown:
+          shown["released"] = page_state(profile)
+        if u > TEST_RELEASE_S[1] - 0.05:
           break
       time.sleep(0.02)
     counters = dict(server.counters)
@@ -121,3 +152,4 @@ def test_page_test_input_drives_the_polled_commands(tmp_path):
   released = [c for u, c in samples if TEST_RELEASE_S[0] + 0.1 <= u < TEST_RELEASE_S[1] - 0.05]
   assert released and all(c.hold and "dead-man" in c.status for c in released)
   assert all(c.loco[0] == 0.0 for c in released)
+  assert shown == {"following": "active", "released": "hold"}
