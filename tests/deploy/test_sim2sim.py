@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import time
 from pathlib import Path
 
 import mujoco
@@ -493,3 +494,45 @@ def test_sim2sim_runs_without_torch_mjlab_or_warp(student_export, tmp_path) -> N
   done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
   assert done.returncode == 0, done.stderr
   assert done.stdout.strip().startswith("ok") and log.is_file()
+
+
+def test_the_teleop_page_drives_the_simulated_robot(student_export, tmp_path) -> None:
+  """Browser -> WebSocket -> teleop server -> sim2sim's policy input: the page's scripted input
+  (headless Chromium, `?test=1`) reaches the ONNX policy's loco_command and hand_keypoints
+  inputs, and the robot holds before the page connects."""
+  from tests.deploy.test_teleop_browser import CHROMIUM, START_TIMEOUT_S, chromium
+
+  if not CHROMIUM.exists():
+    pytest.skip(f"needs Chromium at {CHROMIUM}")
+  sim = Sim2sim(Sim2simOptions(export=str(student_export), commands="teleop", teleop_port=0))
+  terms = {t["name"]: t for t in sim.meta["observation"]["terms"]}
+  inputs = []
+  build = sim.observation
+
+  def recording(*args, **kwargs):
+    obs = build(*args, **kwargs)
+    inputs.append(obs.copy())
+    return obs
+
+  sim.observation = recording
+  try:
+    first = sim.step()
+    assert first.command.hold
+    followed = []
+    with chromium(f"{sim.source.url}?test=1", tmp_path / "profile"):
+      start = time.monotonic()
+      while time.monotonic() - start < START_TIMEOUT_S:
+        info = sim.step()
+        if not info.command.hold:
+          followed.append((info.command, inputs[-1]))
+          if info.command.loco[0] > 0.5:
+            break
+        time.sleep(0.02)  # about the real-time pace of the page's script
+  finally:
+    sim.close()
+  assert followed and followed[-1][0].loco[0] > 0.5, "the page's v_x ramp never reached the sim"
+  loco, hands = terms["loco_command"], terms["hand_keypoints"]
+  for command, obs in followed:
+    np.testing.assert_allclose(obs[loco["offset"] : loco["offset"] + 4], command.loco, atol=1e-6)
+    got = obs[hands["offset"] : hands["offset"] + 18]
+    np.testing.assert_allclose(got, command.hand_keypoints, atol=1e-6)
