@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from cwi.env.data import ensure_synthetic_dataset
+from tests.helpers import small_run
 
 # torch warns about torch.jit.script when mjlab is imported; it is not about our code.
 warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=FutureWarning)
@@ -47,14 +48,7 @@ def g1_dataset(tmp_path_factory: pytest.TempPathFactory):
 def oli_teacher_run(tmp_path_factory: pytest.TempPathFactory, oli_dataset):
   """One `cwi train teacher` iteration on the synthetic Oli dataset (4 envs, CPU): a real run
   folder and checkpoint for the tests that consume one."""
-  from cwi.learning.train import TrainOptions, run_training
+  from cwi.learning.train import run_training
 
-  options = TrainOptions(
-    num_envs=4,
-    max_iterations=1,
-    num_steps_per_env=4,
-    dataset=str(oli_dataset),
-    log_root=str(tmp_path_factory.mktemp("teacher") / "logs"),
-    save_interval=1,
-  )
+  options = small_run(tmp_path_factory.mktemp("teacher") / "logs", oli_dataset)
   return run_training(options, log=lambda _: None)

@@ -16,6 +16,7 @@ from cwi.baselines import homie
 from cwi.baselines.symmetry import EnvMirror, mirror_augmentation
 from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND, force_squat_goals, sample_locomotion_goals
 from cwi.robots import get_robot
+from tests.helpers import small_run
 
 
 def test_ramp_up_rises_only_above_the_threshold_and_stops_at_one() -> None:
@@ -187,16 +188,15 @@ def test_the_mirror_of_the_env_s_observations_and_actions_is_an_involution(homie
 
 def test_homie_trains_two_iterations_and_is_evaluated(tmp_path, oli_dataset) -> None:
   from cwi.evaluation.protocol import EvalOptions, run_eval
-  from cwi.learning.train import TrainOptions, run_training
+  from cwi.learning.train import run_training
 
-  options = TrainOptions(
+  options = small_run(
+    tmp_path / "logs",
+    oli_dataset,
     stage="student",
     method="homie",
-    num_envs=4,
     max_iterations=2,
     num_steps_per_env=8,
-    dataset=str(oli_dataset),
-    log_root=str(tmp_path / "logs"),
     save_interval=2,
   )
   result = run_training(options, log=lambda _: None)

@@ -20,6 +20,7 @@ from cwi.env.randomization import RandomizationCfg
 from cwi.learning.train import TrainOptions, run_training
 from cwi.robots import get_robot
 from cwi.variants import configure_env, method, stage_options
+from tests.helpers import small_run
 
 SPEC = get_robot("oli")
 N_LOWER = len(SPEC.lower_joints)
@@ -170,23 +171,20 @@ def test_hover_trains_evaluates_and_exports(tmp_path, oli_dataset) -> None:
   from cwi.deploy.export import ExportOptions, export_policy
   from cwi.evaluation.protocol import EvalOptions, run_eval
 
-  common = dict(
-    method="hover",
-    num_envs=4,
-    max_iterations=2,
-    num_steps_per_env=4,
-    dataset=str(oli_dataset),
-    log_root=str(tmp_path / "logs"),
-    save_interval=1,
-  )
+  common = dict(method="hover", max_iterations=2)
   quiet = lambda _: None  # noqa: E731
-  teacher = run_training(TrainOptions(stage="teacher", **common), log=quiet)
+  teacher = run_training(
+    small_run(tmp_path / "logs", oli_dataset, stage="teacher", **common), log=quiet
+  )
   saved = torch.load(teacher.checkpoint, weights_only=False)
   assert "amp_state_dict" not in saved
   heads = [v for k, v in saved["critic_state_dict"].items() if k.endswith("weight")][-1]
   assert heads.shape[0] == 1
   student = run_training(
-    TrainOptions(stage="student", teacher=str(teacher.checkpoint), **common), log=quiet
+    small_run(
+      tmp_path / "logs", oli_dataset, stage="student", teacher=str(teacher.checkpoint), **common
+    ),
+    log=quiet,
   )
   assert torch.load(student.checkpoint, weights_only=False)["cwi_iteration"] == 2
   summary = json.loads((student.run_dir / "summary.json").read_text())

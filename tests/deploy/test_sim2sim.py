@@ -31,6 +31,7 @@ from cwi.deploy.sim2sim import (
   make_renderer,
   run_sim2sim,
 )
+from tests.helpers import small_run
 
 OBS_ATOL = 1e-5
 """The env computes in float32 (Warp), the port in float64 from the env's float32 state; the
@@ -44,21 +45,11 @@ iterations; over 10 policy steps (40 physics steps) they drift ~1e-6 rad / 1e-5 
 def student_export(tmp_path_factory, oli_dataset) -> Path:
   """A one-iteration RL-only student (no teacher needed), exported with its scene."""
   from cwi.deploy.export import ExportOptions, export_policy
-  from cwi.learning.train import TrainOptions, run_training
+  from cwi.learning.train import run_training
 
   root = tmp_path_factory.mktemp("student")
   run = run_training(
-    TrainOptions(
-      stage="student",
-      distillation="rl",
-      num_envs=4,
-      max_iterations=1,
-      num_steps_per_env=4,
-      dataset=str(oli_dataset),
-      log_root=str(root / "logs"),
-      save_interval=1,
-    ),
-    log=lambda _: None,
+    small_run(root / "logs", oli_dataset, stage="student", distillation="rl"), log=lambda _: None
   )
   out = root / "export"
   export_policy(

@@ -15,6 +15,7 @@ from tensordict import TensorDict
 
 from cwi.learning.dual_agent import Agent, DualAgentPPO, SplitMLP, SplitMLPModel, agents_for
 from cwi.learning.mc_ppo import clipped_surrogate
+from tests.helpers import small_run
 from tests.learning.test_mc_ppo import TwoGoalEnv, _mean_group_reward, _runner_cfg
 
 
@@ -92,17 +93,10 @@ def test_dual_agents_learn_the_two_goal_task() -> None:
 def test_falcon_trains_evaluates_and_exports_on_oli(tmp_path, oli_dataset) -> None:
   from cwi.deploy.export import ExportOptions, export_policy
   from cwi.evaluation.protocol import EvalOptions, run_eval
-  from cwi.learning.train import TrainOptions, run_training
+  from cwi.learning.train import run_training
 
-  options = TrainOptions(
-    stage="student",
-    method="falcon",
-    num_envs=4,
-    max_iterations=2,
-    num_steps_per_env=4,
-    dataset=str(oli_dataset),
-    log_root=str(tmp_path / "logs"),
-    save_interval=1,
+  options = small_run(
+    tmp_path / "logs", oli_dataset, stage="student", method="falcon", max_iterations=2
   )
   result = run_training(options, log=lambda _: None)
   saved = torch.load(result.checkpoint, weights_only=False)

@@ -11,18 +11,11 @@ import torch
 from cwi.cli import main
 from cwi.learning.build import TEACHER_ACTOR_CFG
 from cwi.learning.train import TrainOptions, run_training
+from tests.helpers import small_run
 
 
 def _options(tmp_path, dataset, **kw) -> TrainOptions:
-  return TrainOptions(
-    num_envs=4,
-    max_iterations=1,
-    num_steps_per_env=4,
-    dataset=str(dataset),
-    log_root=str(tmp_path / "logs"),
-    save_interval=1,
-    **kw,
-  )
+  return small_run(tmp_path / "logs", dataset, **kw)
 
 
 @pytest.fixture(scope="module")
