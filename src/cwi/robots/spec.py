@@ -246,15 +246,20 @@ class RobotSpec:
     """The MJCF as written (no mjlab actuators)."""
     return self.spec_fn().compile()
 
-  @cached_property
-  def standing_base_height(self) -> float:
-    """Base height at q0 with the lower sole on the ground (flat terrain)."""
+  def nominal_kinematics(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The raw model and its kinematics at q0, base upright at the origin."""
     model = self.compile_raw_model()
     data = mujoco.MjData(model)
     set_joint_positions(model, data, self.nominal_pose())
     data.qpos[:3] = 0.0
     data.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
     mujoco.mj_kinematics(model, data)
+    return model, data
+
+  @cached_property
+  def standing_base_height(self) -> float:
+    """Base height at q0 with the lower sole on the ground (flat terrain)."""
+    _, data = self.nominal_kinematics()
     sole_z = min(data.site(s).xpos[2] for s in self.sole_sites)
     return float(data.body(self.base_body).xpos[2] - sole_z)
 

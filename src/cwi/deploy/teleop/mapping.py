@@ -122,16 +122,7 @@ def teleop_geometry(spec: RobotSpec) -> dict[str, Any]:
   `neutral_hand_pos` / `neutral_hand_rot`: the hand sites' origins and orientations (hand_frames
   order); `shoulders`: the shoulder key bodies' origins; `arm_length`: per side |shoulder - elbow|
   + |elbow - hand site| (pose-independent); `standing_base_height`."""
-  import mujoco
-
-  from cwi.robots.spec import set_joint_positions
-
-  model = spec.compile_raw_model()
-  data = mujoco.MjData(model)
-  set_joint_positions(model, data, spec.nominal_pose())
-  data.qpos[:3] = 0.0
-  data.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
-  mujoco.mj_kinematics(model, data)
+  _, data = spec.nominal_kinematics()
   base = data.body(spec.base_body)
   base_rot_t = base.xmat.reshape(3, 3).T
 
