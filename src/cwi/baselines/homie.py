@@ -68,7 +68,6 @@ from cwi.env.commands import (
   UpperReferenceCommand,
   UpperReferenceCommandCfg,
 )
-from cwi.env.grouped import REGULARIZER_GROUPS
 from cwi.env.random_reference import RandomUpperTargets
 from cwi.env.randomization import HAND_PAYLOAD_KG, hand_payload_event
 from cwi.robots import get_robot
@@ -78,6 +77,7 @@ if TYPE_CHECKING:
 
 UPPER_PD_ACTION = "upper_pd"
 KNEE_HEIGHT_TERM = "homie_knee_height"
+"""Its reward group (loco) is in `cwi.env.grouped.REGULARIZER_GROUPS`."""
 KNEE_HEIGHT_WEIGHT = -0.75
 """HOMIE's `deviation_knee_joint` weight."""
 FORCED_SQUAT_SHARE = 1.0 / 3.0
@@ -90,9 +90,6 @@ RATIO_RATE = 20.0
 """Rate of the truncated exponential of the per-joint range ratio at curriculum ratio 0."""
 SYMMETRY_COEF = 1.0
 """HOMIE's `symmetry_scale`."""
-
-# The grouped reward manager looks every term's group up by name; the squat term is locomotion.
-REGULARIZER_GROUPS.setdefault(KNEE_HEIGHT_TERM, "loco")
 
 
 # The upper-body targets and their curriculum.

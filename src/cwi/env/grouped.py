@@ -40,6 +40,8 @@ REGULARIZER_GROUPS: dict[str, str] = {
   "head_tracking": "upper",
   # HOVER*'s leg joint tracking (cwi.baselines.hover): the full-body teacher's lower-body term.
   "lower_dof_pos": "loco",
+  # HOMIE*'s knee/height-coupled squat term (cwi.baselines.homie).
+  "homie_knee_height": "loco",
 }
 """Groups of the reward terms not in the paper's Tab. I, by reward-term name."""
 
