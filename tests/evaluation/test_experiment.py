@@ -61,3 +61,10 @@ def test_comparison_students_take_the_joint_interface(tmp_path, oli_dataset) -> 
   assert summary["evaluated"] == ["falcon"], summary["failed"]
   runs = {p.parent.name for p in (tmp_path / "exp" / "runs").glob("*/*")}
   assert runs == {"cwi-student-oli-joint"}
+
+
+def test_the_study_is_the_command_s_first_argument(capsys) -> None:
+  from cwi.cli import main
+
+  assert main(["experiment", "comparison", "--methods", "no-mc", "--out", "unused"]) == 2
+  assert "not methods of the comparison study" in capsys.readouterr().err

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+import tyro
+
 from cwi.files import write_json
 
 ABLATION_METHODS = ("cwi", "no-mc", "no-distill", "single-amp", "no-amp", "no-amass-up")
@@ -27,7 +29,8 @@ STUDENT_INTERFACE = {"ablation": "deploy", "comparison": "joint"}
 
 @dataclass
 class ExperimentOptions:
-  study: Literal["ablation", "comparison"] = "ablation"
+  study: tyro.conf.Positional[Literal["ablation", "comparison"]] = "ablation"
+  """`cwi experiment ablation` (Tab. II) or `cwi experiment comparison` (Fig. 4)."""
   out: str = "cwi_experiment"
   robot: str = "oli"
   iterations: int = 1000
