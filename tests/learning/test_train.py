@@ -96,16 +96,19 @@ def test_resume_continues_from_the_checkpoint(tmp_path, oli_dataset, teacher_run
     ("no-mc", "teacher"),
     ("single-amp", "teacher"),
     ("no-amp", "teacher"),
+    ("no-amass-up", "teacher"),
     ("no-distill", "student"),
   ],
 )
 def test_each_ablation_trains(tmp_path, oli_dataset, name, stage) -> None:
-  options = _options(tmp_path, oli_dataset, method=name)
+  # Two iterations (the bar): the second update runs on what the first one changed.
+  options = _options(tmp_path, oli_dataset, method=name, max_iterations=2)
   options.stage = stage
   result = run_training(options, log=lambda _: None)
   saved = torch.load(result.checkpoint, weights_only=False)
   summary = json.loads((result.run_dir / "summary.json").read_text())
   assert summary["options"]["method"] == name and result.run_dir.name.endswith(name)
+  assert summary["iterations"] == 2 and saved["cwi_iteration"] == 2
   heads = [v for k, v in saved["critic_state_dict"].items() if k.endswith("weight")][-1].shape[0]
   assert heads == (1 if name == "no-mc" else 3)
   assert ("amp_state_dict" in saved) == (name != "no-amp")
