@@ -42,6 +42,10 @@ LOG_VERSION = 1
 SCRIPT_FIELDS = ("t", "v_x", "v_y", "yaw_rate", "height", "neck", "hands")
 
 
+INTERACTIVE_SOURCES = ("keyboard", "gamepad", "teleop")
+"""`--commands` that a person drives live (the loop is paced to the wall clock)."""
+
+
 @dataclass
 class Sim2simOptions:
   export: str
@@ -53,7 +57,8 @@ class Sim2simOptions:
   actuators, armature and solver options are put on it; a ground plane is added if it has none)."""
   commands: str = "nominal"
   """`nominal` (stand at the nominal pose), a script file (.yaml/.yml/.json of timed keyframes
-  {t, v_x, v_y, yaw_rate, height, neck, hands}), `keyboard` or `teleop` (cwi.deploy.teleop)."""
+  {t, v_x, v_y, yaw_rate, height, neck, hands}), `keyboard`, `gamepad` (/dev/input/js0) or
+  `teleop` (the headset server; cwi.deploy.teleop)."""
   duration_s: float = 10.0
   """Simulated time; 0 runs until the window is closed or Ctrl-C (window / keyboard / teleop)."""
   mode: Literal["headless", "window"] = "headless"
@@ -376,11 +381,12 @@ def _numbers(value: Any, n: int, where: str, broadcast: bool) -> np.ndarray:
 def make_source(
   options: Sim2simOptions, meta_path: Path, meta: Mapping[str, Any], nominal: DeployCommand
 ) -> CommandSource:
-  """The command source `options.commands` names: nominal, keyboard, teleop or a script file."""
+  """The command source `options.commands` names: nominal, keyboard, gamepad, teleop or a
+  script file."""
   spec = options.commands
   if spec == "nominal":
     return ConstantSource(nominal)
-  if spec in ("keyboard", "teleop"):
+  if spec in INTERACTIVE_SOURCES:
     try:  # Imported only when asked for: the headset server needs websockets.
       from cwi.deploy.teleop import TeleopOptions, open_source
     except ImportError as err:
@@ -389,7 +395,7 @@ def make_source(
       ) from err
     teleop = TeleopOptions(
       policy=str(meta_path),
-      source="keyboard" if spec == "keyboard" else "xr",
+      source="xr" if spec == "teleop" else spec,
       host=options.teleop_host,
       port=options.teleop_port,
       token=options.teleop_token,
@@ -614,7 +620,7 @@ def run_sim2sim(options: Sim2simOptions, log: Callable[[str], None] = print) -> 
   """Run `options`; return (and write) the log's summary."""
   if options.duration_s < 0:
     raise ValueError(f"duration_s must be >= 0, got {options.duration_s}")
-  interactive = options.commands in ("keyboard", "teleop")
+  interactive = options.commands in INTERACTIVE_SOURCES
   pace = options.realtime or options.mode == "window" or interactive
   if options.duration_s == 0 and not (options.mode == "window" or interactive):
     raise ValueError("duration_s 0 (run until stopped) needs mode window or keyboard / teleop")

@@ -21,8 +21,11 @@ class TeleopOptions:
   """An export's policy.json (or its folder); the teleop reads the command ranges, hand frames,
   neck joints and geometry from it. Without it, `robot`'s spec is used (needs MuJoCo)."""
   robot: str = "oli"
-  source: Literal["xr", "keyboard"] = "xr"
-  """xr: the WebXR page and headset; keyboard: keys on this terminal."""
+  source: Literal["xr", "keyboard", "gamepad"] = "xr"
+  """xr: the WebXR page and headset; keyboard: keys on this terminal; gamepad: a pad on this
+  machine (Linux joystick device, `--device`)."""
+  device: str = "/dev/input/js0"
+  """`--source gamepad`: the joystick device."""
   host: str = "127.0.0.1"
   """Bind address; anything but loopback needs --token. From a Quest on USB: `adb reverse
   tcp:PORT tcp:PORT` and open http://localhost:PORT/ in its browser (WebXR needs https or
@@ -60,6 +63,10 @@ def open_source(options: TeleopOptions, config: TeleopConfig | None = None) -> C
     from cwi.deploy.teleop.keyboard import KeyboardSource
 
     return KeyboardSource(config)
+  if options.source == "gamepad":
+    from cwi.deploy.teleop.gamepad import GamepadSource
+
+    return GamepadSource(config, options.device)
   from cwi.deploy.teleop.server import TeleopServer
 
   return TeleopServer(
