@@ -214,6 +214,12 @@ def test_homie_trains_two_iterations_and_is_evaluated(tmp_path, oli_dataset) -> 
   )
   assert 0.0 <= scores["metrics"]["SR"] <= 100.0
   assert scores["metrics"]["p_err_mm"] is not None
+  # `cwi play` builds its env with the method's actions, as eval does (12 actions, not 31).
+  from cwi.cli import main
+
+  play = ["--checkpoint", str(result.checkpoint), "--viewer", "none", "--steps", "3"]
+  play += ["--num-envs", "1", "--device", "cpu", "--dataset", str(oli_dataset)]
+  assert main(["play", "Cwi-Student-Oli-Joint", *play]) == 0
   # Its policy drives the legs only: export refuses it by name instead of writing a broken file.
   from cwi.deploy.export import ExportOptions, export_policy
 

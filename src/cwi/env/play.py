@@ -100,6 +100,14 @@ def run_play(task: str, options: PlayOptions) -> int:
     env_cfg.commands[UPPER_COMMAND].dataset = options.dataset
   if options.num_envs is not None:
     env_cfg.scene.num_envs = options.num_envs
+  if checkpoint is not None:
+    # A baseline's checkpoint plays with its method's actions and observations (as `cwi eval`).
+    from cwi.env.tasks import parse_task_id
+    from cwi.evaluation.protocol import method_of_checkpoint
+    from cwi.variants import configure_env, stage_of_variant
+
+    stage = stage_of_variant(parse_task_id(task)[1])
+    configure_env(method_of_checkpoint(checkpoint), env_cfg, stage, training=False)
   if options.viewer != "none":
     # Play cfg only: the training cfg keeps debug drawing off.
     for name in (LOCO_COMMAND, UPPER_COMMAND):
