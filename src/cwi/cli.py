@@ -6,7 +6,7 @@ import json
 import os
 import sys
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated
 
 import numpy as np
@@ -21,7 +21,7 @@ from cwi.deploy.sim2sim import Sim2simOptions  # noqa: E402
 from cwi.deploy.teleop import TeleopOptions  # noqa: E402
 from cwi.env.play import PlayOptions  # noqa: E402
 from cwi.evaluation.experiment import ExperimentOptions  # noqa: E402
-from cwi.evaluation.protocol import EvalOptions  # noqa: E402
+from cwi.evaluation.protocol import EvalOptions, EvalProtocol  # noqa: E402
 from cwi.learning.train import TrainOptions  # noqa: E402
 from cwi.robots import get_robot, robot_names  # noqa: E402
 from cwi.robots.spec import RobotSpec  # noqa: E402
@@ -439,8 +439,9 @@ class Eval:
 
 @dataclass
 class Compare:
-  """Compare methods' `cwi eval` results (metrics JSONs or run folders holding one): a radar
-  chart, the ablation table (Table II layout; Markdown and CSV) and report.md in --out."""
+  """Compare methods: metrics JSONs, or run folders / checkpoints (evaluated first with one
+  protocol, `cwi eval`'s options below); writes a radar chart, the ablation table (Table II
+  layout; Markdown and CSV) and report.md in --out. Mixed protocols are refused."""
 
   paths: tyro.conf.Positional[tuple[str, ...]]
   out: str
@@ -448,20 +449,19 @@ class Compare:
   names: tuple[str, ...] = ()
   """One label per path, in order; default: each checkpoint's run folder name."""
   no_distill: str | None = None
-  """The method whose locomotion metrics are not comparable (the paper's w/o Distill)."""
+  """The method whose locomotion metrics are not comparable (the paper's w/o Distill); runs of
+  `--method no-distill` are marked from their summary."""
+  protocol: Annotated[EvalProtocol, tyro.conf.OmitArgPrefixes] = field(default_factory=EvalProtocol)
 
   def run(self) -> int:
     from cwi.evaluation.compare import (
       ablation_table,
-      load_result,
+      gather_results,
       mark_not_comparable,
       write_comparison,
     )
 
-    if self.names and len(self.names) != len(self.paths):
-      raise ValueError(f"--names gives {len(self.names)} names for {len(self.paths)} paths")
-    names = self.names or (None,) * len(self.paths)
-    results = [load_result(p, n) for p, n in zip(self.paths, names, strict=True)]
+    results = gather_results(self.paths, self.names, self.protocol)
     results = mark_not_comparable(results, self.no_distill)
     written = write_comparison(results, self.out)
     print(ablation_table(results)[0])

@@ -209,7 +209,9 @@ def test_homie_trains_two_iterations_and_is_evaluated(tmp_path, oli_dataset) -> 
   saved = torch.load(result.checkpoint, weights_only=False)
   assert "amp_state_dict" not in saved
   scores = run_eval(
-    EvalOptions(str(result.checkpoint), episodes=4, episode_s=0.5, dataset=str(oli_dataset)),
+    EvalOptions(
+      checkpoint=str(result.checkpoint), episodes=4, episode_s=0.5, dataset=str(oli_dataset)
+    ),
     log=lambda _: None,
   )
   assert 0.0 <= scores["metrics"]["SR"] <= 100.0

@@ -194,7 +194,9 @@ def test_hover_trains_evaluates_and_exports(tmp_path, oli_dataset) -> None:
   assert agent["actor"]["distribution_cfg"]["init_std"] == hover.DAGGER_ACTION_STD
 
   result = run_eval(
-    EvalOptions(str(student.checkpoint), episodes=2, episode_s=0.2, dataset=str(oli_dataset)),
+    EvalOptions(
+      checkpoint=str(student.checkpoint), episodes=2, episode_s=0.2, dataset=str(oli_dataset)
+    ),
     log=quiet,
   )
   assert {"SR", "p_err_mm", "v_err"} <= set(result["metrics"])

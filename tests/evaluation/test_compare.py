@@ -1,4 +1,5 @@
-"""`cwi.evaluation.compare` and `cwi compare` on metric JSONs written here with chosen values."""
+"""`cwi.evaluation.compare` and `cwi compare` on metric JSONs written here with chosen values, and
+on a real run folder it evaluates itself."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import pytest
 from cwi.evaluation.compare import (
   TABLE_COLUMNS,
   ablation_table,
+  gather_results,
   label,
   load_result,
   mark_not_comparable,
@@ -172,3 +174,36 @@ def test_cli_end_to_end(runs, tmp_path, capsys):
   assert "nobody" in capsys.readouterr().err
   assert main(["compare", str(tmp_path / "missing"), "--out", str(out)]) == 2
   assert "missing" in capsys.readouterr().err
+
+
+def test_mixed_protocols_are_refused_naming_the_difference(runs):
+  shorter = runs[1] / "model_10.eval.json"
+  data = json.loads(shorter.read_text())
+  data["protocol"]["episodes"] = 8
+  shorter.write_text(json.dumps(data))
+  with pytest.raises(ValueError, match="episodes: 64 vs 8"):
+    gather_results(runs, log=lambda _: None)
+
+
+def test_a_no_distill_run_is_marked_from_its_summary(runs):
+  (runs[1] / "summary.json").write_text(json.dumps({"options": {"method": "no-distill"}}))
+  results = gather_results(runs, log=lambda _: None)
+  assert [r.not_comparable_locomotion for r in results] == [False, True, False, False]
+
+
+def test_a_run_without_metrics_is_evaluated_with_the_given_protocol(
+  tmp_path, oli_dataset, oli_teacher_run
+):
+  import shutil
+
+  from cwi.evaluation.protocol import EvalProtocol
+
+  run = tmp_path / "teacher_run"
+  run.mkdir()
+  for name in (oli_teacher_run.checkpoint.name, "summary.json"):
+    shutil.copy(oli_teacher_run.run_dir / name, run / name)
+  protocol = EvalProtocol(episodes=2, episode_s=0.2, dataset=str(oli_dataset))
+  (result,) = gather_results([run], ["teacher"], protocol, log=lambda _: None)
+  assert result.source == run / "model_0.eval.json" and result.source.is_file()
+  assert result.protocol["episodes"] == 2 and result.name == "teacher"
+  assert 0.0 <= result.value("SR") <= 100.0

@@ -106,7 +106,9 @@ def test_falcon_trains_evaluates_and_exports_on_oli(tmp_path, oli_dataset) -> No
   assert summary["iterations"] == 2 and summary["options"]["method"] == "falcon"
 
   scores = run_eval(
-    EvalOptions(str(result.checkpoint), episodes=2, episode_s=0.2, dataset=str(oli_dataset)),
+    EvalOptions(
+      checkpoint=str(result.checkpoint), episodes=2, episode_s=0.2, dataset=str(oli_dataset)
+    ),
     log=lambda _: None,
   )
   assert 0.0 <= scores["metrics"]["SR"] <= 100.0

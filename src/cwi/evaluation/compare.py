@@ -5,6 +5,10 @@ that outward is better, raw values annotated) and the ablation table in Table II
 per column in bold; a row marked not comparable, the paper's w/o Distill, is shown with a dagger
 and left out of the ranking except for its end-effector columns), tied together in report.md
 with each method's provenance.
+
+A run folder or checkpoint that has not been evaluated yet is evaluated first (`cwi eval` with
+one `EvalOptions` for all); results evaluated under different protocols are refused, so every
+row of a study comes from the same episodes, horizon, seed and data.
 """
 
 from __future__ import annotations
@@ -18,11 +22,11 @@ import re
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from cwi.evaluation.protocol import METRIC_UNITS
+from cwi.evaluation.protocol import METRIC_UNITS, EvalOptions, EvalProtocol
 
 HIGHER_IS_BETTER = frozenset({"SR"})
 """Metrics where a larger value is better; every other metric is an error (lower is better)."""
@@ -356,10 +360,78 @@ def write_comparison(
   return written
 
 
+def last_checkpoint(run: Path) -> Path | None:
+  """The run folder's last `model_<it>.pt`, or None."""
+  checkpoints = [p for p in run.glob("model_*.pt") if re.fullmatch(r"model_\d+\.pt", p.name)]
+  return max(checkpoints, key=lambda p: int(p.stem.split("_")[1]), default=None)
+
+
+def gather_results(
+  paths: Sequence[str | Path],
+  names: Sequence[str | None] | None = None,
+  evaluation: EvalProtocol | None = None,
+  log: Callable[[str], None] = print,
+) -> list[MethodResult]:
+  """Each path's result: a metrics JSON, a run folder holding one, or (evaluated now with the
+  protocol of `evaluation`, when given) a checkpoint or a run folder without one. Results of
+  different protocols are refused; `cwi train --method no-distill` runs are marked not
+  comparable from their own summary."""
+  from cwi.evaluation.protocol import method_of_checkpoint, run_eval
+  from cwi.variants import METHODS
+
+  names = list(names) if names else [None] * len(paths)
+  if len(names) != len(paths):
+    raise ValueError(f"--names gives {len(names)} names for {len(paths)} paths")
+  results = []
+  for path, name in zip(map(Path, paths), names, strict=True):
+    checkpoint = path if path.suffix == ".pt" else None
+    if path.is_dir() and not _has_metrics(path):
+      checkpoint = last_checkpoint(path)
+    if checkpoint is not None and evaluation is not None:
+      metrics_json = checkpoint.with_suffix(".eval.json")
+      log(f"[compare] evaluating {checkpoint}")
+      options = EvalOptions(**asdict(evaluation), checkpoint=str(checkpoint), out=str(metrics_json))
+      run_eval(options, log=log)
+      path = metrics_json
+    result = load_result(path, name)
+    ckpt = Path(str(result.checkpoint.get("path", "")))
+    method = METHODS.get(method_of_checkpoint(ckpt)) if ckpt.name else None
+    if method is not None and not method.locomotion_comparable:
+      result = replace(result, not_comparable_locomotion=True)
+    results.append(result)
+  check_same_protocol(results)
+  return results
+
+
+def _has_metrics(run: Path) -> bool:
+  try:
+    _metrics_json(run)
+  except FileNotFoundError:
+    return False
+  return True
+
+
+def check_same_protocol(results: Sequence[MethodResult]) -> None:
+  """Refuse results evaluated under different protocols, naming what differs."""
+  first = results[0].protocol if results else {}
+  for result in results[1:]:
+    other = result.protocol
+    keys = sorted(k for k in set(first) | set(other) if first.get(k) != other.get(k))
+    if keys:
+      diff = ", ".join(f"{k}: {first.get(k)!r} vs {other.get(k)!r}" for k in keys)
+      raise ValueError(
+        f"{results[0].name} and {result.name} were evaluated under different protocols "
+        f"({diff}); evaluate both with the same `cwi eval` options"
+      )
+
+
 def mark_not_comparable(results: Sequence[MethodResult], name: str | None) -> list[MethodResult]:
   """The results with the method called `name` marked not comparable (the paper's w/o Distill)."""
   if name is None:
     return list(results)
   if name not in {r.name for r in results}:
     raise ValueError(f"--no-distill {name!r} names no method; methods: {[r.name for r in results]}")
-  return [replace(r, not_comparable_locomotion=r.name == name) for r in results]
+  return [
+    replace(r, not_comparable_locomotion=r.not_comparable_locomotion or r.name == name)
+    for r in results
+  ]

@@ -25,15 +25,22 @@ PROTOCOL_VERSION = 1
 
 
 @dataclass
-class EvalOptions:
-  checkpoint: str
-  task: str | None = None
-  """The task the checkpoint was trained on; read from its run's summary.json when not given."""
+class EvalProtocol:
+  """What every method of a study is evaluated with (`cwi compare` evaluates runs with one)."""
+
   episodes: int = 64
   episode_s: float = 10.0
   seed: int = 0
   dataset: str = ""
+  """The dataset whose held-out M_u split is replayed; "" = the synthetic one."""
   device: str = "cpu"
+
+
+@dataclass(kw_only=True)
+class EvalOptions(EvalProtocol):
+  checkpoint: str
+  task: str | None = None
+  """The task the checkpoint was trained on; read from its run's summary.json when not given."""
   out: str | None = None
   """Metrics JSON path; default `<checkpoint>.eval.json` next to the checkpoint."""
 
