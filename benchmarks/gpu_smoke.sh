@@ -13,6 +13,8 @@
 #   learner  benchmarks/learner.py (update alone, samples/s)       -> $OUT/learner.json
 #   cwi      cwi train teacher, ITERS iterations at NUM_ENVS       -> $OUT/train_cwi.{log,json}
 #   mjlab    mjlab.scripts.train Mjlab-Velocity-Flat-Unitree-G1, the same  -> $OUT/train_mjlab.*
+#   study    cwi experiment comparison (CWI, HOVER*, FALCON*, HOMIE*) at STUDY_ITERS iterations and
+#            STUDY_NUM_ENVS envs: every baseline's stages on the GPU    -> $OUT/study/
 # Each training is timed (wall, startup included) and its log parsed for rsl_rl's per-iteration
 # "Collection time" / "Learning time" (mean over the iterations after the first): env-steps/s by
 # wall (total steps / wall) and in the loop (steps per iteration / mean iteration time), the
@@ -22,7 +24,8 @@
 #
 # Environment (defaults): OUT=gpu_smoke_out, DEVICE=cuda:0, NUM_ENVS=4096, ITERS=200 (--quick: 20),
 # PYTHON=.venv/bin/python (else python3), ENV_STEPS=100 (--quick: 50; env_step.py --steps),
-# LEARNER_NUM_ENVS=$NUM_ENVS, LEARNER_REPEATS=3 (--quick: 2), TORCH_THREADS (default 1 on cpu; there
+# LEARNER_NUM_ENVS=$NUM_ENVS, LEARNER_REPEATS=3 (--quick: 2), STUDY_ITERS=2, STUDY_NUM_ENVS=1024,
+# STUDY_EVAL_EPISODES=64, TORCH_THREADS (default 1 on cpu; there
 # also OMP_NUM_THREADS, for the trainings).
 set -euo pipefail
 
@@ -54,7 +57,10 @@ else
   ITERS="${ITERS:-200}" ENV_STEPS="${ENV_STEPS:-100}" LEARNER_REPEATS="${LEARNER_REPEATS:-3}"
 fi
 LEARNER_NUM_ENVS="${LEARNER_NUM_ENVS:-$NUM_ENVS}"
-PARTS="${PARTS:-smi env learner cwi mjlab}"
+PARTS="${PARTS:-smi env learner cwi mjlab study}"
+STUDY_ITERS="${STUDY_ITERS:-2}"
+STUDY_NUM_ENVS="${STUDY_NUM_ENVS:-1024}"
+STUDY_EVAL_EPISODES="${STUDY_EVAL_EPISODES:-64}"
 OUT="${OUT:-gpu_smoke_out}"
 mkdir -p "$OUT"
 OUT="$(cd "$OUT" && pwd)"
@@ -202,6 +208,13 @@ if want mjlab; then
     --log-root "$OUT/logs/mjlab" "${GPU_IDS[@]}"
 fi
 
+if want study; then
+  say "cwi experiment comparison: $STUDY_ITERS iterations x $STUDY_NUM_ENVS envs"
+  "$PYTHON" -m cwi.cli experiment comparison --iterations "$STUDY_ITERS" \
+    --num-envs "$STUDY_NUM_ENVS" --device "$DEVICE" --eval-episodes "$STUDY_EVAL_EPISODES" --eval-episode-s 5 \
+    --out "$OUT/study" 2>&1 | tee "$OUT/study.log" | grep -E '^\[experiment\]|not run' || true
+fi
+
 say "summary"
 "$PYTHON" - "$OUT" <<'PY'
 import json, sys
@@ -213,6 +226,7 @@ def load(name):
   return json.loads(p.read_text()) if p.is_file() else None
 
 summary = {k: load(f"{k}.json") for k in ("env_step", "learner", "train_cwi", "train_mjlab")}
+summary["study"] = load("study/experiment.json")
 (out / "summary.json").write_text(json.dumps(summary, indent=2))
 env = summary["env_step"]
 if env:
@@ -235,5 +249,8 @@ for key in ("train_cwi", "train_mjlab"):
           f"{r['env_steps_per_s_wall']:>10,.0f} env-steps/s (wall)  "
           f"{r['env_steps_per_s_loop']:>10,.0f} (loop)  learn share {100 * r['learn_share']:5.1f} %"
           f"  peak mem {mem}")
+study = summary["study"]
+if study:
+  print(f"study: evaluated {study['evaluated']}, failed {list(study['failed'])}")
 print(f"wrote {out / 'summary.json'}")
 PY
