@@ -74,8 +74,11 @@ def test_watchdog_holds_within_200_ms_and_on_disconnect(config):
       while not (held := server.command(t)).hold:
         t += 0.005
         time.sleep(0.005)
-      elapsed = time.monotonic() - last_sent
+      # From the server's receipt of the last frame (its clock is time.monotonic): what the
+      # watchdog promises, free of the socket's and the scheduler's delays before it.
+      elapsed = time.monotonic() - server._last_valid
       assert 0.2 <= elapsed <= 0.2 + TOLERANCE_S, elapsed
+      assert server._last_valid >= last_sent
       assert "no input for" in held.status
       np.testing.assert_allclose(held.loco, [0.0, 0.0, 0.0, before.loco[3]])
       np.testing.assert_allclose(held.hand_keypoints, before.hand_keypoints, atol=0.02)
@@ -219,6 +222,8 @@ frames = (
 def fuzz_target(config):
   with TeleopServer(config, port=0) as server, connect(server.ws_url) as ws:
     ws.send(CALIBRATE)
+    # Counted before the first example takes its `before` snapshot (it arrives late under load).
+    wait_for(lambda: server.counters["received"] == 1)
     yield server, ws
 
 
@@ -253,6 +258,9 @@ def test_fuzzed_frames_are_counted_and_never_hurt_the_server(fuzz_target, frame)
 def test_server_still_serves_after_the_fuzzing(fuzz_target):
   server, ws = fuzz_target
   assert server.counters["rejected"] > 0
+  # A fuzzed frame may have used up the calibration request on an implausible pose (refused):
+  # the operator calibrates again, as at the start.
+  ws.send(CALIBRATE)
   stream(ws, server, 1.0, 5)
   assert not server.command(time.monotonic()).hold
   deadline = time.monotonic() + 0.5
@@ -290,5 +298,16 @@ def test_a_client_that_never_reads_does_not_stall_the_server(config):
     ws.send(CALIBRATE)
     stream(ws, server, 1.0, 5)
     wait_for(lambda: server.counters["received"] == 6)
+    # Whether replies had to be dropped depends on the socket buffers and the scheduling (a
+    # loopback socket may hold all of them); that a full outbox drops and counts is tested below.
     assert not server.command(1.2).hold
-    assert server.counters["dropped_replies"] > 0
+
+
+def test_a_full_outbox_drops_the_reply_and_counts_it(config):
+  import asyncio
+
+  with TeleopServer(config, port=0) as server:
+    outbox: asyncio.Queue[str] = asyncio.Queue(maxsize=1)
+    server._post(outbox, "first")
+    server._post(outbox, "second")  # full: dropped, never blocking
+    assert outbox.qsize() == 1 and server.counters["dropped_replies"] == 1
