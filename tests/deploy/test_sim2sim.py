@@ -253,6 +253,16 @@ def test_script_errors_name_file_entry_and_field(tmp_path, text, message) -> Non
   assert str(script) in str(err.value)
 
 
+def test_script_values_outside_the_policy_s_command_ranges_are_refused(tmp_path) -> None:
+  script = tmp_path / "fast.yaml"
+  script.write_text("- {t: 0}\n- {t: 1, v_x: 3.0}\n")
+  ranges = {"lin_vel_x": [-0.5, 1.0], "lin_vel_y": [-0.3, 0.3]}
+  message = "entry 1: field 'v_x' = 3.0 is outside the policy's command range [-0.5, 1.0]"
+  with pytest.raises(ValueError, match=re.escape(message)):
+    ScriptSource(script, _nominal(), ranges)
+  assert ScriptSource(script, _nominal()).command(2.0).loco[0] == 3.0  # no ranges: as written
+
+
 def test_missing_script_is_named(tmp_path) -> None:
   with pytest.raises(FileNotFoundError, match=r"nope\.yaml"):
     ScriptSource(tmp_path / "nope.yaml", _nominal())

@@ -40,6 +40,13 @@ from cwi.files import write_json
 LOG_FORMAT = "cwi.sim2sim_log"
 LOG_VERSION = 1
 SCRIPT_FIELDS = ("t", "v_x", "v_y", "yaw_rate", "height", "neck", "hands")
+SCRIPT_RANGES = {
+  "v_x": "lin_vel_x",
+  "v_y": "lin_vel_y",
+  "yaw_rate": "ang_vel_z",
+  "height": "base_height",
+}
+"""The policy.json command range of each locomotion field of a script."""
 
 
 INTERACTIVE_SOURCES = ("keyboard", "gamepad", "teleop")
@@ -280,9 +287,15 @@ class ScriptSource:
   has `t` (s, non-decreasing) and any of v_x, v_y (m/s), yaw_rate (rad/s), height (m), neck (one
   number per head joint, or one for all), hands ("nominal" or 18 numbers: the base-frame hand
   keypoints); a field left out keeps its value from the keyframe before (the nominal command's
-  for the first)."""
+  for the first). With `command_ranges` (policy.json's), a locomotion value outside the range the
+  policy was trained on is refused, naming the entry."""
 
-  def __init__(self, path: str | Path, nominal: DeployCommand) -> None:
+  def __init__(
+    self,
+    path: str | Path,
+    nominal: DeployCommand,
+    command_ranges: Mapping[str, Sequence[float]] | None = None,
+  ) -> None:
     self.path = Path(path)
     entries = _read_script(self.path)
     rows, times = [], []
@@ -306,6 +319,12 @@ class ScriptSource:
       for k, name in enumerate(("v_x", "v_y", "yaw_rate", "height")):
         if name in entry:
           current[k] = _number(entry[name], f"{where}: field '{name}'")
+          lo, hi = (command_ranges or {}).get(SCRIPT_RANGES[name], (-math.inf, math.inf))
+          if not lo <= current[k] <= hi:
+            raise ValueError(
+              f"{where}: field '{name}' = {current[k]} is outside the policy's command range "
+              f"[{lo}, {hi}] (policy.json command_ranges.{SCRIPT_RANGES[name]})"
+            )
       if "neck" in entry:
         current[4 : 4 + n_head] = _numbers(entry["neck"], n_head, f"{where}: field 'neck'", True)
       if "hands" in entry:
@@ -403,7 +422,7 @@ def make_source(
       keyfile=options.teleop_keyfile,
     )
     return open_source(teleop)
-  return ScriptSource(spec, nominal)
+  return ScriptSource(spec, nominal, meta.get("command_ranges"))
 
 
 # Offscreen video.
