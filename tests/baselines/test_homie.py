@@ -5,6 +5,7 @@ and is evaluated by `cwi eval`."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from types import SimpleNamespace
 
@@ -216,6 +217,18 @@ def test_homie_trains_two_iterations_and_is_evaluated(tmp_path, oli_dataset) -> 
   )
   assert 0.0 <= scores["metrics"]["SR"] <= 100.0
   assert scores["metrics"]["p_err_mm"] is not None
+  # The curriculum is in the checkpoint and `--resume` goes on from it (here a ratio of 0.35).
+  from cwi.learning.train import ENV_TERM_STATE
+
+  assert saved["infos"][ENV_TERM_STATE][UPPER_COMMAND]["ratio"] == 0.0
+  saved["infos"][ENV_TERM_STATE][UPPER_COMMAND]["ratio"] = 0.35
+  resume_from = tmp_path / "ramped.pt"
+  torch.save(saved, resume_from)
+  resumed = run_training(
+    dataclasses.replace(options, resume=str(resume_from), max_iterations=1), log=lambda _: None
+  )
+  state = torch.load(resumed.checkpoint, weights_only=False)["infos"][ENV_TERM_STATE]
+  assert state[UPPER_COMMAND]["ratio"] >= 0.35
   # `cwi play` builds its env with the method's actions, as eval does (12 actions, not 31).
   from cwi.cli import main
 

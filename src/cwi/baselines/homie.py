@@ -42,8 +42,8 @@ What the paper leaves open, and what is chosen here:
 - learner: HOMIE's PPO has one critic and no motion prior: single critic, no AMP (the CWI learner
   with those switches, so logging and checkpoints are shared).
 - HOMIE's own reward set, command box and gains are not used (the paper unifies them); only the
-  squat term above is added. Resuming a run restarts the curriculum ratio at 0 (it is env state,
-  not in the checkpoint).
+  squat term above is added. The curriculum's state is saved in every checkpoint and restored by
+  `--resume`.
 """
 
 from __future__ import annotations
@@ -146,6 +146,15 @@ class HomieUpperReferenceCommand(UpperReferenceCommand):
       cfg.robot, limits, env.step_dt, self.num_envs, self.device, ratio=cfg.initial_ratio
     )
     self.ref = self._frames()
+
+  def state_dict(self) -> dict[str, float]:
+    """What a checkpoint keeps of this term, so `cwi train --resume` goes on with the
+    curriculum where it was (`cwi.learning.train.CwiRunner`)."""
+    return {"ratio": self.random_targets.ratio, "last_check": self.random_targets.last_check}
+
+  def load_state_dict(self, state: dict[str, float]) -> None:
+    self.random_targets.ratio = float(state["ratio"])
+    self.random_targets.last_check = int(state["last_check"])
 
 
 @dataclass(kw_only=True)

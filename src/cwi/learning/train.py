@@ -84,15 +84,36 @@ class TrainResult:
   mean_episode_length: float | None
 
 
+ENV_TERM_STATE = "cwi_env_term_state"
+"""Checkpoint `infos` key: the state of the env's command terms that have one (`state_dict`)."""
+
+
 class CwiRunner(MjlabOnPolicyRunner):
   """mjlab's runner, with atomic checkpoints that also carry the actor's model cfg (so a student
-  run can rebuild its teacher from the checkpoint alone)."""
+  run can rebuild its teacher from the checkpoint alone) and the state of the env's command terms
+  that keep one (a baseline's curriculum), restored on load."""
 
   def save(self, path: str, infos: dict | None = None) -> None:
     infos = {**(infos or {}), TEACHER_ACTOR_CFG: self.cfg["actor"]}
+    infos[ENV_TERM_STATE] = command_term_state(self.env.unwrapped)
     tmp = f"{path}.tmp"
     super().save(tmp, infos)
     os.replace(tmp, path)
+
+  def load(self, path: str, load_cfg=None, strict: bool = True, map_location=None) -> dict:
+    infos = super().load(path, load_cfg, strict, map_location)
+    manager = self.env.unwrapped.command_manager
+    for name, state in ((infos or {}).get(ENV_TERM_STATE) or {}).items():
+      if name in manager.active_terms and hasattr(manager.get_term(name), "load_state_dict"):
+        manager.get_term(name).load_state_dict(state)
+    return infos
+
+
+def command_term_state(env) -> dict[str, dict]:
+  """{term name: state} of the env's command terms with a `state_dict()`."""
+  manager = env.command_manager
+  terms = {name: manager.get_term(name) for name in manager.active_terms}
+  return {name: term.state_dict() for name, term in terms.items() if hasattr(term, "state_dict")}
 
 
 def task_of(options: TrainOptions) -> str:
