@@ -78,7 +78,9 @@ def test_watchdog_holds_within_200_ms_and_on_disconnect(config):
       # watchdog promises, free of the socket's and the scheduler's delays before it.
       elapsed = time.monotonic() - server._last_valid
       assert 0.2 <= elapsed <= 0.2 + TOLERANCE_S, elapsed
-      assert server._last_valid >= last_sent
+      # Seen from the client, never early either (its clock reads the send a hair after the
+      # server may already have taken the frame).
+      assert time.monotonic() - last_sent >= 0.2 - 0.01
       assert "no input for" in held.status
       np.testing.assert_allclose(held.loco, [0.0, 0.0, 0.0, before.loco[3]])
       np.testing.assert_allclose(held.hand_keypoints, before.hand_keypoints, atol=0.02)
