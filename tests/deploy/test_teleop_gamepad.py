@@ -32,6 +32,14 @@ def event(kind: int, number: int, value: int) -> bytes:
   return JS_EVENT.pack(0, value, kind, number)
 
 
+def wait_until_read(source: GamepadSource, axis: int, timeout: float = 5.0) -> None:
+  """Until the source's reader thread has taken the events written so far (up to `axis`)."""
+  deadline = time.monotonic() + timeout
+  while axis not in source._state.axes:
+    assert time.monotonic() < deadline, "the gamepad reader took no event"
+    time.sleep(0.005)
+
+
 @pytest.fixture
 def config() -> TeleopConfig:
   return TeleopConfig.from_metadata(synthetic_metadata())
@@ -70,13 +78,15 @@ def test_the_source_follows_the_pad_and_holds_when_it_is_unplugged(config) -> No
     first = source.command(0.0)
     assert first.hold and "dead-man" in first.status
     os.write(write_fd, event(JS_BUTTON, PAD.deadman[0], 1) + event(JS_AXIS, PAD.left_y, -32767))
-    time.sleep(0.05)
+    wait_until_read(source, PAD.left_y)
     commands = [source.command(0.02 * k) for k in range(1, 150)]
     assert not commands[-1].hold and commands[-1].status == "gamepad"
     assert commands[-1].loco[0] == pytest.approx(config.ranges["lin_vel_x"][1], rel=1e-3)
     assert all(b.loco[0] >= a.loco[0] for a, b in itertools.pairwise(commands))
     os.close(write_fd)  # unplugged
-    time.sleep(0.05)
+    deadline = time.monotonic() + 5.0
+    while source._connected and time.monotonic() < deadline:
+      time.sleep(0.005)
     gone = source.command(3.1)
     assert gone.hold and "disconnected" in gone.status and gone.loco[0] == 0.0
   finally:
@@ -94,7 +104,7 @@ def test_the_d_pad_turns_the_neck_within_its_range(config) -> None:
   source = GamepadSource(config, os.fdopen(read_fd, "rb", buffering=0))
   try:
     os.write(write_fd, event(JS_BUTTON, PAD.deadman[0], 1) + event(JS_AXIS, PAD.dpad_x, -32767))
-    time.sleep(0.05)
+    wait_until_read(source, PAD.dpad_x)
     heads = [source.command(0.02 * k).head for k in range(400)]  # 8 s of D-pad left
     yaw = config.head_joints.index(next(n for n in config.head_joints if "yaw" in n))
     assert heads[50][yaw] > 0.0  # left = +yaw
