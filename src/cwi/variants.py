@@ -8,6 +8,7 @@ their own structure through the `configure_env` / `configure_agent` hooks: HOVER
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -42,17 +43,17 @@ class Method:
 DUAL_AGENT_PPO = "cwi.learning.dual_agent:DualAgentPPO"
 
 
-def _hover():
-  # Imported when used: it pulls in the env cfg, which listing the methods does not need.
-  from cwi.baselines import hover
+def _module_hooks(module: str) -> dict[str, Callable]:
+  """`configure_env` / `configure_agent` of a baseline's module, imported when first called (it
+  pulls in the env cfg, which listing the methods does not need)."""
 
-  return hover
+  def configure_env(cfg: Any, stage: str, training: bool) -> None:
+    importlib.import_module(module).configure_env(cfg, stage, training)
 
+  def configure_agent(cfg: dict, stage: str) -> None:
+    importlib.import_module(module).configure_agent(cfg, stage)
 
-def _homie():
-  from cwi.baselines import homie
-
-  return homie
+  return {"configure_env": configure_env, "configure_agent": configure_agent}
 
 
 def _use_learner(runner_cfg: dict, class_name: str) -> None:
@@ -106,8 +107,7 @@ METHODS: dict[str, Method] = {
         "distillation": "bc",
         "bc": BcSchedule(kind="constant", start=1.0),
       },
-      configure_env=lambda cfg, stage, training: _hover().configure_env(cfg, stage, training),
-      configure_agent=lambda cfg, stage: _hover().configure_agent(cfg, stage),
+      **_module_hooks("cwi.baselines.hover"),
     ),
     Method(
       "falcon",
@@ -131,8 +131,7 @@ METHODS: dict[str, Method] = {
         "upper_reference": "random_joints",
       },
       two_stage=False,
-      configure_env=lambda cfg, stage, training: _homie().configure_env(cfg, stage, training),
-      configure_agent=lambda cfg, stage: _homie().configure_agent(cfg, stage),
+      **_module_hooks("cwi.baselines.homie"),
     ),
   )
 }

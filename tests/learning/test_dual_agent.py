@@ -87,7 +87,9 @@ def test_dual_agents_learn_the_two_goal_task() -> None:
   after = _mean_group_reward(TwoGoalEnv(seed=1), runner)
   # As the multi-critic test: random play about 0.1 of the best 0.2 per step.
   assert after > 0.14 and after > before + 0.05, (before, after)
-  assert set(runner.alg.agent_learning_rates) != {None}
+  # Each agent's rate was adapted on its own, within rsl_rl's bounds.
+  rates = runner.alg.agent_learning_rates
+  assert len(rates) == 2 and all(1e-5 <= r <= 1e-2 for r in rates), rates
 
 
 def test_falcon_trains_evaluates_and_exports_on_oli(tmp_path, oli_dataset) -> None:

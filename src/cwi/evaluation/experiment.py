@@ -46,10 +46,10 @@ class ExperimentOptions:
 
 
 def run_experiment(options: ExperimentOptions, log: Callable[[str], None] = print) -> dict:
-  from cwi.evaluation.compare import load_result, mark_not_comparable, write_comparison
-  from cwi.evaluation.protocol import EvalOptions, run_eval
+  from cwi.evaluation.compare import gather_results, write_comparison
+  from cwi.evaluation.protocol import EvalProtocol
   from cwi.learning.train import TrainOptions, run_training
-  from cwi.variants import METHODS, method
+  from cwi.variants import method
 
   study = ABLATION_METHODS if options.study == "ablation" else COMPARISON_METHODS
   names = options.methods or study
@@ -66,6 +66,13 @@ def run_experiment(options: ExperimentOptions, log: Callable[[str], None] = prin
     max_iterations=options.iterations,
     save_interval=options.iterations,
     log_root=str(out / "runs"),
+  )
+  protocol = EvalProtocol(
+    episodes=options.eval_episodes,
+    episode_s=options.eval_episode_s,
+    seed=options.seed,
+    dataset=options.dataset,
+    device=options.device,
   )
   results, failures = [], {}
   for name in names:
@@ -85,27 +92,11 @@ def run_experiment(options: ExperimentOptions, log: Callable[[str], None] = prin
         ),
         log=log,
       )
-      eval_json = student.checkpoint.with_suffix(".eval.json")
-      run_eval(
-        EvalOptions(
-          checkpoint=str(student.checkpoint),
-          episodes=options.eval_episodes,
-          episode_s=options.eval_episode_s,
-          seed=options.seed,
-          dataset=options.dataset,
-          device=options.device,
-          out=str(eval_json),
-        ),
-        log=log,
-      )
-      results.append(load_result(eval_json, name))
+      # Evaluated with the study's protocol; a no-distill run is marked from its summary.
+      results += gather_results([student.checkpoint], [name], protocol, log=log)
     except (NotImplementedError, ValueError, FileNotFoundError, FloatingPointError) as err:
       failures[name] = f"{type(err).__name__}: {err}"
       log(f"[experiment] {name} failed: {failures[name]}")
-  not_comparable = next(
-    (r.name for r in results if not METHODS[r.name].locomotion_comparable), None
-  )
-  results = mark_not_comparable(results, not_comparable)
   written = write_comparison(results, out / "study") if results else {}
   summary = {
     "study": options.study,
