@@ -7,6 +7,7 @@ import torch
 
 from cwi.env.commands import sample_locomotion_goals
 from cwi.env.rewards import (
+  BASE_HEIGHT_SIGMA_M,
   PAPER_REWARD_TERMS,
   REWARD_GROUPS,
   amp_style_reward,
@@ -81,3 +82,18 @@ def test_goal_sampling_covers_the_box_and_the_zero_share(robot: str) -> None:
     assert counts.min() > 0.8 * counts.mean()
   with pytest.raises(ValueError):
     sample_locomotion_goals(4, ranges, 1.5)
+
+
+def test_height_kernel_scale_is_a_named_parameter_of_the_task() -> None:
+  # The paper's form exp(-(h - h_cmd)^2) is sigma_h = 1 m; the scale is a parameter of the kernel
+  # and of the task's reward term, so a user (and the default) can make it sharper.
+  h, cmd = torch.tensor([0.8]), torch.tensor([0.7])
+  assert torch.isclose(base_height_reward(h, cmd, sigma=1.0), torch.tensor(math.exp(-0.01)))
+  assert torch.isclose(base_height_reward(h, cmd, sigma=0.1), torch.tensor(math.exp(-1.0)))
+  assert torch.isclose(
+    base_height_reward(h, cmd), torch.tensor(math.exp(-0.01 / BASE_HEIGHT_SIGMA_M**2))
+  )
+  from cwi.env.cfg import make_env_cfg
+
+  term = make_env_cfg("oli", "teacher", num_envs=1).rewards["base_height"]
+  assert term.params["sigma"] == BASE_HEIGHT_SIGMA_M

@@ -38,7 +38,7 @@ from cwi.env.commands import (
   UpperReferenceCommandCfg,
 )
 from cwi.env.randomization import PRIVILEGED_PHYSICS_TERMS, RandomizationCfg, apply_randomization
-from cwi.env.rewards import PAPER_REWARD_TERMS
+from cwi.env.rewards import BASE_HEIGHT_SIGMA_M, PAPER_REWARD_TERMS
 from cwi.robots import get_robot
 from cwi.robots.spec import UPPER_KEY_ROLES, RobotSpec
 
@@ -248,7 +248,9 @@ def _rewards(spec: RobotSpec) -> dict[str, RewardTermCfg]:
     # loco
     "lin_vel_xy": RewardTermCfg(func=mdp.lin_vel_xy_term, weight=w["lin_vel_xy"]),
     "ang_vel_z": RewardTermCfg(func=mdp.ang_vel_z_term, weight=w["ang_vel_z"]),
-    "base_height": RewardTermCfg(func=mdp.base_height_term, weight=w["base_height"]),
+    "base_height": RewardTermCfg(
+      func=mdp.base_height_term, weight=w["base_height"], params={"sigma": BASE_HEIGHT_SIGMA_M}
+    ),
     "flat_orientation": RewardTermCfg(
       func=envs_mdp.flat_orientation_l2, weight=r["flat_orientation"]
     ),

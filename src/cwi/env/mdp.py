@@ -159,9 +159,11 @@ def ang_vel_z_term(env: ManagerBasedRlEnv) -> torch.Tensor:
   return cwi_rewards.ang_vel_z_reward(_robot(env).data.root_link_ang_vel_w[:, 2], goal[:, 2])
 
 
-def base_height_term(env: ManagerBasedRlEnv) -> torch.Tensor:
+def base_height_term(
+  env: ManagerBasedRlEnv, sigma: float = cwi_rewards.BASE_HEIGHT_SIGMA_M
+) -> torch.Tensor:
   goal = env.command_manager.get_command(LOCO_COMMAND)
-  return cwi_rewards.base_height_reward(base_height(env, _robot(env)), goal[:, 3])
+  return cwi_rewards.base_height_reward(base_height(env, _robot(env)), goal[:, 3], sigma)
 
 
 def upper_dof_pos_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:

@@ -37,6 +37,10 @@ PAPER_REWARD_TERMS = (
 UPPER_DOF_SIGMA_RAD = 1.0
 """sigma_q (the paper gives no value): over the 17 stacked upper joints, 0.2 rad on each gives
 exp(-0.68) = 0.51."""
+BASE_HEIGHT_SIGMA_M = 1.0
+"""sigma_h of the height kernel exp(-(h - h^cmd)^2 / sigma_h^2). The paper writes the kernel without
+a scale, i.e. sigma_h = 1 m, which is almost flat over the command range: 10 cm off still gives
+0.99 (see docs/env.md, "Height reward scale", for the run that chose the default)."""
 TRI_KEYPOINT_SIGMA_M = 0.3
 """sigma_p (the paper gives no value): over the stacked keypoints of the K_u links (8 links x 3
 points), 5 cm on each gives exp(-0.67) = 0.51."""
@@ -57,9 +61,11 @@ def ang_vel_z_reward(yaw_rate: torch.Tensor, command_yaw_rate: torch.Tensor) -> 
   return squared_error_kernel((yaw_rate - command_yaw_rate) ** 2)
 
 
-def base_height_reward(height: torch.Tensor, command_height: torch.Tensor) -> torch.Tensor:
-  """exp(-(h - h^cmd)^2); (N,). Note the paper's unit kernel: 10 cm off still gives 0.99."""
-  return squared_error_kernel((height - command_height) ** 2)
+def base_height_reward(
+  height: torch.Tensor, command_height: torch.Tensor, sigma: float = BASE_HEIGHT_SIGMA_M
+) -> torch.Tensor:
+  """exp(-(h - h^cmd)^2 / sigma_h^2); (N,). sigma_h = 1 m is the paper's form."""
+  return squared_error_kernel((height - command_height) ** 2, sigma)
 
 
 def upper_dof_pos_reward(
