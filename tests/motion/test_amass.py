@@ -396,6 +396,18 @@ def _npy_file(path: Path) -> Path:
     ),
     (lambda p: _write_clip(p, _poses(3), mocap_framerate=None), r"mocap_framerate: missing"),
     (lambda p: _write_clip(p, _poses(3), mocap_framerate=np.array(0.0)), r"mocap_framerate: 0.0"),
+    (
+      lambda p: _write_clip(p, _poses(3), mocap_framerate=np.array(1e9)),
+      r"mocap_framerate: 1e\+09, expected 1 to 2000 frames per second",
+    ),
+    (
+      lambda p: _write_clip(p, _poses(3), mocap_framerate=np.array(0.01)),
+      r"mocap_framerate: 0.01, expected 1 to 2000",
+    ),
+    (
+      lambda p: _write_clip(p, _poses(3), trans=np.full((3, 3), 1e200)),
+      r"trans: values up to 1e\+200 m, expected within 100000 m",
+    ),
     (lambda p: _write_clip(p, _poses(3), gender=np.array("robot")), r"gender: 'robot', expected"),
     (lambda p: _write_clip(p, _poses(3), betas=np.zeros(0)), r"betas: shape \(0,\)"),
     (

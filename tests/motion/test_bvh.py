@@ -148,3 +148,42 @@ def test_euler_matrices_match_scipy_intrinsic_convention() -> None:
   for order in ("ZYX", "XYZ", "YXZ", "ZXY", "XZY", "YZX"):
     want = Rotation.from_euler(order, angles, degrees=True).as_matrix()
     np.testing.assert_allclose(euler_matrices(angles, order), want, atol=1e-12)
+
+
+def test_a_value_moved_between_lines_is_refused_naming_the_line(tmp_path):
+  # One value missing on frame 1 and one extra on frame 2: the total is right, the channels of
+  # both frames would be shifted by one.
+  text = TWO_JOINTS.replace("1 2 3 0 0 0 0 0 0", "1 2 3 0 0 0 0 0").replace(
+    "90 0 0 @A @B @C", "90 0 0 1 2 3 4"
+  )
+  path = _write(tmp_path, text)
+  with pytest.raises(BvhFormatError, match=r"line 19: 8 values, expected 9") as err:
+    read_bvh(path)
+  assert str(path) in str(err.value)
+
+
+def test_a_wrong_total_names_the_first_line_with_a_wrong_count(tmp_path):
+  path = _write(tmp_path, _two_joints(1, 2, 3).replace("1 2 3 90 0 0", "1 2 3 90 0"))
+  with pytest.raises(BvhFormatError, match=r"expected Frames \(2\) x channels \(9\)") as err:
+    read_bvh(path)
+  assert "line 20: 8 values, expected 9" in str(err.value)
+
+
+@pytest.mark.parametrize(
+  ("frame_time", "shown"),
+  [("1e-9", "1e-09"), ("0.0001", "0.0001"), ("5", "5"), ("1e300", "1e+300"), ("inf", "inf")],
+)
+def test_implausible_frame_times_are_refused_naming_the_value(tmp_path, frame_time, shown):
+  path = _write(
+    tmp_path, _two_joints(1, 2, 3).replace("Frame Time: 0.02", f"Frame Time: {frame_time}")
+  )
+  with pytest.raises(BvhFormatError, match="Frame Time") as err:
+    read_bvh(path)
+  message = str(err.value)
+  assert str(path) in message and shown in message and "1 to 2000 fps" in message
+
+
+@pytest.mark.parametrize("frame_time", ["0.0005", "1", "0.008333"])
+def test_frame_times_in_the_plausible_range_are_read(tmp_path, frame_time):
+  text = _two_joints(1, 2, 3).replace("Frame Time: 0.02", f"Frame Time: {frame_time}")
+  assert read_bvh(_write(tmp_path, text)).frame_time == pytest.approx(float(frame_time))

@@ -1,5 +1,6 @@
 """HumanMotion npz files (`HumanMotion.save`, `cwi motion synth`) and `cwi motion show`."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -48,3 +49,14 @@ def test_cli_show_reports_a_bad_file(tmp_path: Path, capsys) -> None:
   bad.write_text("HIERARCHY\nROOT Hips\n{\n")
   assert main(["motion", "show", str(bad)]) == 1
   assert str(bad) in capsys.readouterr().err
+
+
+def test_validate_refuses_implausible_frame_rates_and_positions() -> None:
+  motion = squat(duration_s=1.0)
+  with pytest.raises(MotionFormatError, match=r"fps: 1e\+09, expected 1 to 2000"):
+    replace(motion, fps=1e9).validate()
+  with pytest.raises(MotionFormatError, match=r"fps: 0.5, expected 1 to 2000"):
+    replace(motion, fps=0.5).validate()
+  with pytest.raises(MotionFormatError, match=r"positions: values up to 1e\+200 m"):
+    replace(motion, positions=motion.positions + 1e200).validate()
+  replace(motion, fps=2000.0).validate()

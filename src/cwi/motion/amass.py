@@ -40,7 +40,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from cwi.motion.human import CANONICAL_JOINTS, HumanMotion, MotionFormatError
+from cwi.motion.human import (
+  CANONICAL_JOINTS,
+  FPS_RANGE,
+  MAX_POSITION_M,
+  HumanMotion,
+  MotionFormatError,
+  plausible_fps,
+)
 from cwi.motion.kinematics import chain_forward_kinematics, matrices_to_wxyz
 
 if TYPE_CHECKING:
@@ -303,7 +310,18 @@ def _check_motion(
   rate = _float_array(path, key, fields[key])
   if rate.size != 1 or not rate.reshape(-1)[0] > 0:
     raise MotionFormatError(f"{path}: {key}: {rate.tolist()}, expected one positive number")
-  return poses, trans, float(rate.reshape(-1)[0])
+  fps = float(rate.reshape(-1)[0])
+  if not plausible_fps(fps):
+    raise MotionFormatError(
+      f"{path}: {key}: {fps:g}, expected {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} frames per second"
+    )
+  largest = float(np.abs(trans).max())
+  if largest > MAX_POSITION_M:
+    raise MotionFormatError(
+      f"{path}: trans: values up to {largest:.3g} m, expected within {MAX_POSITION_M:g} m of the "
+      f"origin"
+    )
+  return poses, trans, fps
 
 
 def _float_array(path: Path, key: str, value: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cwi.motion.human import MotionFormatError
+from cwi.motion.human import FPS_RANGE, MotionFormatError, plausible_frame_time
 from cwi.motion.kinematics import chain_forward_kinematics, matrices_to_wxyz
 
 _ROTATION_CHANNELS = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
@@ -214,28 +214,45 @@ def read_bvh(path: str | Path) -> BvhClip:
   frame_time = tokens.number("the frame time in seconds")
   if not frame_time > 0:
     raise BvhFormatError(f"{path}: Frame Time must be positive, got {frame_time}")
+  if not plausible_frame_time(frame_time):
+    # A damaged header, found here rather than by a resampling that asks for billions of frames.
+    raise BvhFormatError(
+      f"{path}: line {tokens.line()}: Frame Time: {frame_time:g} s ({1.0 / frame_time:g} fps), "
+      f"expected a frame rate of {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} fps (a frame time of "
+      f"{1.0 / FPS_RANGE[1]:g} to {1.0 / FPS_RANGE[0]:g} s)"
+    )
 
   width = sum(len(c) for c in channels)
+  # One frame per line. A total count alone would take a value missing on one line and an extra
+  # one on another for a good file, with every channel between them shifted.
   leftover = [v for v, _ in tokens.items[tokens.i :]]  # values on the Frame Time line, if any
-  values = leftover + " ".join(motion_lines).split()
+  rows = [(header_end, leftover)] if leftover else []
+  rows += [(n, line.split()) for n, line in enumerate(motion_lines, start=header_end + 1)]
+  rows = [(n, row) for n, row in rows if row]
+  wrong = next(((n, len(row)) for n, row in rows if len(row) != width), None)
+  values = [v for _, row in rows for v in row]
   if len(values) != num_frames * width:
+    at = f"; line {wrong[0]}: {wrong[1]} values, expected {width}" if wrong else ""
     raise BvhFormatError(
       f"{path}: MOTION has {len(values)} values, expected Frames ({num_frames}) x channels "
-      f"({width}) = {num_frames * width}"
+      f"({width}) = {num_frames * width}{at}"
+    )
+  if wrong is not None:
+    raise BvhFormatError(
+      f"{path}: line {wrong[0]}: {wrong[1]} values, expected {width} (one frame per line, a "
+      f"value for each channel of the HIERARCHY)"
     )
   try:
     data = np.array(values, dtype=np.float64).reshape(num_frames, width)
   except ValueError:
     index = next(i for i, v in enumerate(values) if not _is_float(v))
     raise BvhFormatError(
-      f"{path}: line {_motion_line(index, leftover, motion_lines, header_end)}: expected a "
-      f"number, found '{values[index]}'"
+      f"{path}: line {rows[index // width][0]}: expected a number, found '{values[index]}'"
     ) from None
   if not np.all(np.isfinite(data)):
     index = int(np.flatnonzero(~np.isfinite(data.ravel()))[0])
     raise BvhFormatError(
-      f"{path}: line {_motion_line(index, leftover, motion_lines, header_end)}: expected a "
-      f"finite number, found '{values[index]}'"
+      f"{path}: line {rows[index // width][0]}: expected a finite number, found '{values[index]}'"
     )
 
   num_joints = len(names)
@@ -268,19 +285,6 @@ def read_bvh(path: str | Path) -> BvhClip:
     translations=translations,
     frame_time=frame_time,
   )
-
-
-def _motion_line(index: int, leftover: list[str], motion_lines: list[str], header_end: int) -> int:
-  """Line number of the index-th frame value (only computed for error messages)."""
-  if index < len(leftover):
-    return header_end
-  index -= len(leftover)
-  for n, line in enumerate(motion_lines, start=header_end + 1):
-    count = len(line.split())
-    if index < count:
-      return n
-    index -= count
-  return header_end + len(motion_lines)
 
 
 def _is_float(token: str) -> bool:

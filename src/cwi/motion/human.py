@@ -67,6 +67,26 @@ REQUIRED_JOINTS = (
 collar) are skipped in the tree: a child hangs from its nearest present ancestor."""
 
 
+FPS_RANGE = (1.0, 2000.0)
+"""Frame rates a motion file can plausibly have. Outside it a header is damaged: a frame time of
+1e-9 s (or a frame rate of 1e9) would otherwise surface as a resampling to billions of frames."""
+
+MAX_POSITION_M = 1.0e5
+"""No capture reaches 100 km from its origin; larger positions are damaged values (AMASS `trans`
+of 1e200 is finite but overflows to infinity in the retargeting's squares)."""
+
+
+def plausible_fps(fps: float) -> bool:
+  """Whether `fps` lies in `FPS_RANGE` (a relative tolerance of 1e-9 for frame times such as
+  0.0005 s that are not exact in binary)."""
+  low, high = FPS_RANGE
+  return bool(np.isfinite(fps) and low * (1 - 1e-9) <= fps <= high * (1 + 1e-9))
+
+
+def plausible_frame_time(seconds: float) -> bool:
+  return bool(seconds > 0 and plausible_fps(1.0 / seconds))
+
+
 class MotionFormatError(ValueError):
   """Unusable input motion; the message names the file, the field and what was expected."""
 
@@ -149,10 +169,19 @@ class HumanMotion:
         raise MotionFormatError(f"{where}: {label}: shape {array.shape}, expected {shape}")
       if not np.all(np.isfinite(array)):
         raise MotionFormatError(f"{where}: {label}: contains NaN or infinite values")
+    largest = float(np.abs(self.positions).max(initial=0.0))
+    if largest > MAX_POSITION_M:
+      raise MotionFormatError(
+        f"{where}: positions: values up to {largest:.3g} m, expected within {MAX_POSITION_M:g} m "
+        f"of the origin (damaged translations?)"
+      )
     if t < 2:
       raise MotionFormatError(f"{where}: positions: {max(t, 0)} frames, expected at least 2")
-    if not (np.isfinite(self.fps) and self.fps > 0):
-      raise MotionFormatError(f"{where}: fps: {self.fps}, expected a positive number")
+    if not plausible_fps(self.fps):
+      raise MotionFormatError(
+        f"{where}: fps: {self.fps:g}, expected {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} frames per "
+        f"second"
+      )
     return self
 
   def resample(self, fps: float) -> HumanMotion:
