@@ -294,3 +294,145 @@ def test_summarize_keys_and_torch_inputs():
   with_dtw = metrics.summarize(**record, dt=0.02, reference_clips=[clip])
   assert with_dtw["d_dtw"] == pytest.approx(0.0, abs=1e-12)
   assert metrics.summarize(alive=record["alive"], height=record["height"]) == {}
+
+
+# ----------------------------------------------------------------------------- statistics
+
+
+def test_episode_index_numbers_episodes_as_the_metrics_do():
+  ids, alive, _, _ = _sr_rollout()
+  index, n = metrics.episode_index(alive, ids)
+  assert n == 4
+  expected = np.full(alive.shape, -1)
+  expected[0:3, 0], expected[3:6, 0], expected[0:4, 1], expected[0:5, 2] = 0, 1, 2, 3
+  np.testing.assert_array_equal(index, expected)
+  kinds = np.zeros(alive.shape, bool)
+  kinds[0, 0] = kinds[4:, 0] = True  # env 0: its first episode starts True, its second ends so
+  np.testing.assert_array_equal(
+    metrics.episode_start_values(kinds, alive, ids), [True, False, False, False]
+  )
+
+
+def _rollout_record(rng: np.random.Generator, t_len: int = 60, e: int = 7) -> dict:
+  """One episode per env of random length, random errors with a few NaNs, one env falling."""
+  alive = np.zeros((t_len, e), bool)
+  for env, length in enumerate(rng.integers(5, t_len + 1, size=e)):
+    alive[:length, env] = True
+  body = rng.standard_normal((t_len, e, 4, 3))
+  rot = _random_rotations(rng, (t_len, e, 4))
+  fell = np.zeros((t_len, e), bool)
+  fell[2, e - 1] = True
+  record = {
+    "alive": alive,
+    "episode_id": np.broadcast_to(np.arange(e), (t_len, e)).copy(),
+    "fell": fell,
+    "body_pos": body,
+    "ref_body_pos": body + 0.3 * rng.standard_normal(body.shape),
+    "body_rot": rot,
+    "ref_body_rot": _random_rotations(rng, (t_len, e, 4)),
+    "hand_pos": body[:, :, :2],
+    "ref_hand_pos": body[:, :, :2] + 0.1,
+    "hand_rot": rot[:, :, :2],
+    "ref_hand_rot": rot[:, :, 2:],
+    "lin_vel_xy": rng.standard_normal((t_len, e, 2)),
+    "cmd_lin_vel_xy": rng.standard_normal((t_len, e, 2)),
+    "yaw_rate": rng.standard_normal((t_len, e)),
+    "cmd_yaw_rate": np.zeros((t_len, e)),
+    "height": 0.7 + 0.05 * rng.standard_normal((t_len, e)),
+    "cmd_height": np.full((t_len, e), 0.72),
+    "joint_pos": rng.standard_normal((t_len, e, 5)),
+    "lower_joint_pos": rng.standard_normal((t_len, e, 3)),
+  }
+  record["height"][3, e - 1] = np.nan
+  record["lin_vel_xy"][4, 0, 1] = np.nan
+  return record
+
+
+def test_a_resample_recomputes_every_metric_on_the_resampled_episodes(monkeypatch):
+  """The statistic under a resample's weights = `summarize` on the resampled episodes' records
+  (each env's column drawn as often as its episode): the bootstrap's independent reference."""
+  monkeypatch.setattr(metrics, "_PERCENTILE_BLOCKS", 4)  # several blocks on this small record
+  rng = np.random.default_rng(7)
+  record = _rollout_record(rng)
+  record["alive"][6:, 0] = False  # shorter than a DTW window
+  e = record["alive"].shape[1]
+  clips = [rng.standard_normal((30, 3))]
+  dtw = dict(dtw_window=10, dtw_psi=2)
+  per_episode = metrics.lower_body_dtw_per_episode(
+    record["lower_joint_pos"], record["alive"], record["episode_id"], clips, 10, 2
+  )
+  assert np.isnan(per_episode).any() and np.isfinite(per_episode).any()  # short episodes unscored
+  stats = metrics.episode_statistics(**record, dt=0.02, per_episode={"d_dtw": per_episode})
+  full = metrics.summarize(**record, dt=0.02, reference_clips=clips, **dtw)
+  assert set(stats) == set(full)
+  for _ in range(4):
+    drawn = rng.integers(0, e, size=e)
+    weights = np.bincount(drawn, minlength=e).astype(float)[None]
+    resampled = {k: v[:, drawn] for k, v in record.items()}
+    resampled["episode_id"] = record["episode_id"]  # the drawn columns are distinct episodes
+    expected = metrics.summarize(**resampled, dt=0.02, reference_clips=clips, **dtw)
+    for key, stat in stats.items():
+      got = float(stat.evaluate(weights)[0])
+      assert got == pytest.approx(expected[key], rel=1e-9, nan_ok=True), key
+  ones = np.ones((1, e))
+  for key, stat in stats.items():
+    assert float(stat.evaluate(ones)[0]) == pytest.approx(full[key], rel=1e-9), key
+
+
+@pytest.mark.parametrize("percentile", [0.0, 37.0, 95.0, 100.0])
+def test_percentile_statistic_is_numpys_on_the_repeated_samples(monkeypatch, percentile):
+  monkeypatch.setattr(metrics, "_PERCENTILE_BLOCKS", 5)
+  rng = np.random.default_rng(3)
+  samples = np.round(rng.standard_normal(200), 1)  # ties across episodes
+  episode = rng.integers(0, 6, size=200)
+  stat = metrics.PercentileOverEpisodes(samples, episode, 6, percentile)
+  weights = np.array([[1, 1, 1, 1, 1, 1], [0, 3, 0, 1, 2, 0], [0, 0, 0, 0, 0, 1], [0] * 6], float)
+  got = stat.evaluate(weights)
+  for w, value in zip(weights[:3], got[:3], strict=True):
+    repeated = np.repeat(samples, w[episode].astype(int))
+    assert value == pytest.approx(np.percentile(repeated, percentile), rel=1e-12, abs=1e-12)
+  assert math.isnan(got[3])
+
+
+def test_bootstrap_interval_of_a_mean_matches_scipy_and_the_normal_approximation():
+  from scipy import stats
+
+  rng = np.random.default_rng(11)
+  x = rng.standard_normal(400) + 2.0
+  statistic = {"m": metrics.RatioOverEpisodes(x, np.ones_like(x))}
+  lo, hi = metrics.bootstrap_intervals(statistic, resamples=4000, seed=1)["m"]
+  width = hi - lo
+  ref = stats.bootstrap(
+    (x,), np.mean, n_resamples=4000, method="percentile", rng=np.random.default_rng(2)
+  ).confidence_interval
+  assert lo == pytest.approx(ref.low, abs=0.05 * width)
+  assert hi == pytest.approx(ref.high, abs=0.05 * width)
+  half = 1.96 * x.std(ddof=1) / math.sqrt(len(x))
+  assert lo == pytest.approx(x.mean() - half, abs=0.05 * width)
+  assert hi == pytest.approx(x.mean() + half, abs=0.05 * width)
+  again = metrics.bootstrap_intervals(statistic, resamples=4000, seed=1)["m"]
+  other = metrics.bootstrap_intervals(statistic, resamples=4000, seed=2)["m"]
+  assert again == [lo, hi] and other != [lo, hi]  # seeded
+
+
+def test_identical_episodes_give_zero_width_intervals():
+  rng = np.random.default_rng(5)
+  record = _rollout_record(rng, e=1)
+  copies = {k: np.repeat(v, 6, axis=1) for k, v in record.items()}
+  copies["episode_id"] = np.broadcast_to(np.arange(6), copies["alive"].shape).copy()
+  point = metrics.summarize(**copies, dt=0.02)
+  intervals = metrics.bootstrap_intervals(metrics.episode_statistics(**copies, dt=0.02), 200)
+  assert set(intervals) == set(point)
+  for key, (lo, hi) in intervals.items():
+    assert lo == pytest.approx(point[key], rel=1e-12) and hi == pytest.approx(lo, rel=1e-12), key
+
+
+def test_bootstrap_bad_input_is_named():
+  rng = np.random.default_rng(0)
+  record = _rollout_record(rng)
+  with pytest.raises(ValueError, match=r"per_episode\['d_dtw'\].*7"):
+    metrics.episode_statistics(**record, per_episode={"d_dtw": np.zeros(3)})
+  with pytest.raises(ValueError, match="level"):
+    metrics.bootstrap_intervals({}, level=95.0)
+  none = metrics.RatioOverEpisodes(np.zeros(3), np.zeros(3))
+  assert metrics.bootstrap_intervals({"x": none}) == {"x": None}

@@ -8,12 +8,18 @@ non-finite values of its per-step quantity are ignored (so one NaN sample does n
 Summary keys (`summarize`), lower is better except SR:
   SR (%), p_err_mm, R_err_rad (all upper key bodies), p_ee_mm, R_ee_rad (the two hands), v_err
   (m/s), omega_err (rad/s), h_err_mm, q_ddot_p95 (rad/s^2), d_dtw (rad).
+
+Confidence intervals (`episode_statistics`, `bootstrap_intervals`): a percentile bootstrap over
+episodes. Each metric is written as a statistic of per-episode parts (sums and counts, or
+samples labelled by episode), so a resample of episode ids with replacement (a weight vector of
+counts) recomputes the metric exactly as `summarize` would on the resampled episodes' records.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -43,7 +49,8 @@ def _masked_mean(values: np.ndarray, alive: np.ndarray) -> float:
 
 
 def _episodes(alive: np.ndarray, episode_id: np.ndarray) -> list[tuple[int, np.ndarray]]:
-  """(env, time indices in order) of every episode: the alive steps of one (env, id) pair."""
+  """(env, time indices in order) of every episode: the alive steps of one (env, id) pair, in
+  the order of `episode_index` (by env, then by id)."""
   alive = _np(alive).astype(bool)
   episode_id = _np(episode_id)
   out: list[tuple[int, np.ndarray]] = []
@@ -52,6 +59,34 @@ def _episodes(alive: np.ndarray, episode_id: np.ndarray) -> list[tuple[int, np.n
     ids = episode_id[steps, env]
     for eid in np.unique(ids):
       out.append((env, steps[ids == eid]))
+  return out
+
+
+def episode_index(alive: Any, episode_id: Any) -> tuple[np.ndarray, int]:
+  """(T, E) int: which episode each alive step belongs to (-1 at the other steps), and the
+  number of episodes. Episodes are the (env, episode_id) pairs with an alive step, numbered by
+  env, then by id (the order of `_episodes`)."""
+  alive = _np(alive).astype(bool)
+  episode_id = _np(episode_id)
+  index = np.full(alive.shape, -1, dtype=np.int64)
+  t, e = np.nonzero(alive)
+  if not len(t):
+    return index, 0
+  pairs = np.stack([e, episode_id[t, e]], axis=1)
+  unique, inverse = np.unique(pairs, axis=0, return_inverse=True)
+  index[t, e] = inverse.reshape(-1)
+  return index, len(unique)
+
+
+def episode_start_values(values: Any, alive: Any, episode_id: Any) -> np.ndarray:
+  """(n,) the value of `values` (T, E) at each episode's first alive step (episode order of
+  `episode_index`): e.g. the goal kind an episode was started with."""
+  values = _np(values)
+  index, n = episode_index(alive, episode_id)
+  t, e = np.nonzero(index >= 0)  # row-major: earlier steps first
+  _, first = np.unique(index[t, e], return_index=True)
+  out = values[t[first], e[first]]
+  assert len(out) == n
   return out
 
 
@@ -77,19 +112,29 @@ def success_rate(
   flag of step t belongs to `episode_id[t]`; a fall flagged at a non-alive step is still charged
   to that episode if it has alive steps. NaN if there is no episode.
   """
+  success = episode_success(episode_id, alive, fell, mean_key_error, threshold)
+  return 100.0 * float(success.mean()) if success.size else math.nan
+
+
+def episode_success(
+  episode_id: Any,
+  alive: Any,
+  fell: Any,
+  mean_key_error: Any,
+  threshold: float = DEFAULT_SR_THRESHOLD,
+) -> np.ndarray:
+  """(n,) bool: whether each episode (order of `episode_index`) succeeds, as `success_rate`
+  defines it."""
   fell = _np(fell).astype(bool)
   err = _np(mean_key_error).astype(np.float64)
   episode_id = _np(episode_id)
   episodes = _episodes(alive, episode_id)
-  if not episodes:
-    return math.nan
-  successes = 0
-  for env, steps in episodes:
+  out = np.zeros(len(episodes), dtype=bool)
+  for k, (env, steps) in enumerate(episodes):
     fell_here = fell[:, env] & (episode_id[:, env] == episode_id[steps[0], env])
     e = err[steps, env]
-    if not fell_here.any() and bool(np.all(np.isfinite(e) & (e < threshold))):
-      successes += 1
-  return 100.0 * successes / len(episodes)
+    out[k] = not fell_here.any() and bool(np.all(np.isfinite(e) & (e < threshold)))
+  return out
 
 
 def position_error_mm(pos: Any, ref: Any, alive: Any) -> float:
@@ -143,6 +188,15 @@ def joint_acceleration_p95(
   episode: alive at all three steps and, when `episode_id` is given, the same id at all three.
   numpy's default (linear) percentile interpolation; non-finite samples are dropped.
   """
+  picked, _ = _joint_acceleration_samples(joint_pos, alive, dt, episode_id)
+  return float(np.percentile(picked, percentile)) if picked.size else math.nan
+
+
+def _joint_acceleration_samples(
+  joint_pos: Any, alive: Any, dt: float, episode_id: Any | None
+) -> tuple[np.ndarray, np.ndarray]:
+  """The finite |q_ddot| samples of `joint_acceleration_p95` (M,), and the index of the step
+  (T, E) of the middle frame of each, flattened (M,) (for labelling samples by episode)."""
   q = _np(joint_pos).astype(np.float64)
   alive = _np(alive).astype(bool)
   valid = alive[:-2] & alive[1:-1] & alive[2:]
@@ -150,9 +204,12 @@ def joint_acceleration_p95(
     ids = _np(episode_id)
     valid &= (ids[:-2] == ids[1:-1]) & (ids[1:-1] == ids[2:])
   acc = np.abs(q[2:] - 2.0 * q[1:-1] + q[:-2]) / (dt * dt)
-  picked = acc[valid]
-  picked = picked[np.isfinite(picked)]
-  return float(np.percentile(picked, percentile)) if picked.size else math.nan
+  t, e = np.nonzero(valid)
+  picked = acc[t, e].reshape(len(t), -1)  # (steps, J)
+  step = np.repeat(np.ravel_multi_index((t + 1, e), alive.shape), picked.shape[1])
+  picked = picked.reshape(-1)
+  finite = np.isfinite(picked)
+  return picked[finite], step[finite]
 
 
 def _psi_dtw_many(a: np.ndarray, bs: np.ndarray, psi: int) -> np.ndarray:
@@ -262,6 +319,24 @@ def lower_body_dtw(
   goals, squat clips for height goals). Result: the mean over an episode's windows, then the
   mean over episodes; NaN when no episode has a full window.
   """
+  per_episode = lower_body_dtw_per_episode(
+    lower_joint_pos, alive, episode_id, reference_clips, window, psi, clip_stride
+  )
+  scored = per_episode[np.isfinite(per_episode)]
+  return float(scored.mean()) if scored.size else math.nan
+
+
+def lower_body_dtw_per_episode(
+  lower_joint_pos: Any,
+  alive: Any,
+  episode_id: Any,
+  reference_clips: Sequence[Any],
+  window: int = DEFAULT_DTW_WINDOW,
+  psi: int = DEFAULT_DTW_PSI,
+  clip_stride: int | None = None,
+) -> np.ndarray:
+  """(n,) each episode's d_dtw (`lower_body_dtw`: the mean over its windows), in the order of
+  `episode_index`; NaN for an episode without a full finite window."""
   if window < 1 or psi < 0:
     raise ValueError(f"need window >= 1 and psi >= 0, got {window} and {psi}")
   if not len(reference_clips):
@@ -269,8 +344,9 @@ def lower_body_dtw(
   q = _np(lower_joint_pos).astype(np.float64)
   stride = clip_stride if clip_stride is not None else max(psi, 1)
   refs = _clip_windows(reference_clips, window, stride)
-  per_episode: list[float] = []
-  for env, steps in _episodes(alive, episode_id):
+  episodes = _episodes(alive, episode_id)
+  per_episode = np.full(len(episodes), math.nan)
+  for k, (env, steps) in enumerate(episodes):
     traj = q[steps, env]
     scores = []
     for start in range(0, len(traj) - window + 1, window):
@@ -285,8 +361,8 @@ def lower_body_dtw(
       if math.isfinite(best):
         scores.append(best)
     if scores:
-      per_episode.append(float(np.mean(scores)))
-  return float(np.mean(per_episode)) if per_episode else math.nan
+      per_episode[k] = float(np.mean(scores))
+  return per_episode
 
 
 def summarize(
@@ -350,4 +426,199 @@ def summarize(
     out["d_dtw"] = lower_body_dtw(
       lower_joint_pos, alive, episode_id, reference_clips, dtw_window, dtw_psi
     )
+  return out
+
+
+# ------------------------------------------------------------------------------ statistics
+
+DEFAULT_BOOTSTRAP_RESAMPLES = 1000
+DEFAULT_CI_LEVEL = 0.95
+_PERCENTILE_BLOCKS = 512
+"""Sorted samples per block count table in `PercentileOverEpisodes` (bounds its memory)."""
+
+
+@dataclass(frozen=True)
+class RatioOverEpisodes:
+  """A metric of the form scale x sum_e w_e sums_e / sum_e w_e counts_e over the episodes e,
+  for episode weights w (1 each: the metric itself; a bootstrap resample: how often each
+  episode was drawn). The step means (p_err, v_err, ...) pool every alive step, so they are
+  this ratio with an episode's sum and count of finite per-step values; SR is it with 0/1
+  successes over counts of 1; d_dtw with each scored episode's value over 1."""
+
+  sums: np.ndarray
+  counts: np.ndarray
+  scale: float = 1.0
+
+  def evaluate(self, weights: np.ndarray) -> np.ndarray:
+    """(B,) the metric under each row of episode weights (B, n)."""
+    num = weights @ self.sums
+    den = weights @ self.counts
+    with np.errstate(invalid="ignore", divide="ignore"):
+      return np.where(den > 0, self.scale * num / np.where(den > 0, den, 1.0), math.nan)
+
+
+@dataclass(frozen=True)
+class PercentileOverEpisodes:
+  """A percentile (numpy's linear interpolation) of samples pooled over episodes, each sample
+  labelled with its episode: under episode weights w it is the percentile of the samples with
+  each episode's samples repeated w_e times, computed exactly without repeating them."""
+
+  samples: np.ndarray
+  episode: np.ndarray
+  num_episodes: int
+  percentile: float
+
+  def evaluate(self, weights: np.ndarray) -> np.ndarray:
+    weights = np.asarray(weights, dtype=np.float64)
+    out = np.full(len(weights), math.nan)
+    if not self.samples.size:
+      return out
+    order = np.argsort(self.samples, kind="stable")
+    values, labels = self.samples[order], self.episode[order]
+    # counts[e, k]: samples of episode e in block k of the sorted samples.
+    size = -(-len(values) // _PERCENTILE_BLOCKS)
+    block = np.arange(len(values)) // size
+    blocks = int(block[-1]) + 1
+    flat = np.bincount(labels * blocks + block, minlength=self.num_episodes * blocks)
+    counts = flat.reshape(self.num_episodes, blocks).astype(np.float64)
+    block_ends = np.cumsum(weights @ counts, axis=1)  # (B, blocks): repeated samples so far
+    for b, w in enumerate(weights):
+      total = block_ends[b, -1]
+      if total <= 0:
+        continue
+      h = self.percentile / 100.0 * (total - 1.0)
+      low = math.floor(h)
+      lo_value = self._ranked(values, labels, w, block_ends[b], size, low)
+      hi_value = self._ranked(values, labels, w, block_ends[b], size, min(low + 1, total - 1))
+      out[b] = lo_value + (h - low) * (hi_value - lo_value)
+    return out
+
+  @staticmethod
+  def _ranked(
+    values: np.ndarray,
+    labels: np.ndarray,
+    w: np.ndarray,
+    block_ends: np.ndarray,
+    size: int,
+    rank: float,
+  ) -> float:
+    """The sample at 0-based `rank` in the sorted repeated samples."""
+    k = int(np.searchsorted(block_ends, rank, side="right"))
+    start = k * size
+    before = block_ends[k - 1] if k else 0.0
+    ends = before + np.cumsum(w[labels[start : start + size]])
+    return float(values[start + int(np.searchsorted(ends, rank, side="right"))])
+
+
+EpisodeStatistic = RatioOverEpisodes | PercentileOverEpisodes
+
+
+def _episode_sums(values: Any, index: np.ndarray, n: int) -> RatioOverEpisodes:
+  """The step mean of `values` (T, E, ...) over alive steps and trailing entries, as a ratio of
+  per-episode sums and counts of its finite entries (as `_masked_mean`)."""
+  v = np.asarray(_np(values), dtype=np.float64)
+  t, e = np.nonzero(index >= 0)
+  rows = v[t, e].reshape(len(t), -1)
+  finite = np.isfinite(rows)
+  labels = index[t, e]
+  sums = np.bincount(labels, weights=np.where(finite, rows, 0.0).sum(axis=1), minlength=n)
+  counts = np.bincount(labels, weights=finite.sum(axis=1).astype(np.float64), minlength=n)
+  return RatioOverEpisodes(sums, counts)
+
+
+def episode_statistics(
+  *,
+  alive: Any,
+  episode_id: Any,
+  per_episode: dict[str, Any] | None = None,
+  dt: float | None = None,
+  sr_threshold: float = DEFAULT_SR_THRESHOLD,
+  **record: Any,
+) -> dict[str, EpisodeStatistic]:
+  """Every metric of `summarize` whose inputs are given (the same keyword arguments, bar the
+  d_dtw ones) as a statistic of episode parts, so that `stat.evaluate(ones((1, n)))` is the
+  metric. `per_episode` adds metrics that are the mean over the episodes with a finite value of
+  an (n,) array in `episode_index` order (d_dtw: `lower_body_dtw_per_episode`)."""
+  index, n = episode_index(alive, episode_id)
+  out: dict[str, EpisodeStatistic] = {}
+  get = record.get
+  if n == 0:
+    return out
+  if get("fell") is not None and get("body_pos") is not None and get("ref_body_pos") is not None:
+    err = mean_key_body_error(record["body_pos"], record["ref_body_pos"])
+    success = episode_success(episode_id, alive, record["fell"], err, sr_threshold)
+    out["SR"] = RatioOverEpisodes(success.astype(np.float64), np.ones(n), 100.0)
+  pairs = {
+    "p_err_mm": ("body_pos", "ref_body_pos", 1000.0, "pos"),
+    "R_err_rad": ("body_rot", "ref_body_rot", 1.0, "rot"),
+    "p_ee_mm": ("hand_pos", "ref_hand_pos", 1000.0, "pos"),
+    "R_ee_rad": ("hand_rot", "ref_hand_rot", 1.0, "rot"),
+    "v_err": ("lin_vel_xy", "cmd_lin_vel_xy", 1.0, "pos"),
+    "omega_err": ("yaw_rate", "cmd_yaw_rate", 1.0, "abs"),
+    "h_err_mm": ("height", "cmd_height", 1000.0, "abs"),
+  }
+  for key, (name, ref_name, scale, kind) in pairs.items():
+    value, ref = get(name), get(ref_name)
+    if value is None or ref is None:
+      continue
+    if kind == "pos":
+      per_step = np.linalg.norm(_np(value) - _np(ref), axis=-1)
+    elif kind == "rot":
+      per_step = rotation_angle(value, ref)
+    else:
+      per_step = np.abs(_np(value) - _np(ref))
+    ratio = _episode_sums(per_step, index, n)
+    out[key] = RatioOverEpisodes(ratio.sums, ratio.counts, scale)
+  if get("joint_pos") is not None and dt is not None:
+    samples, step = _joint_acceleration_samples(record["joint_pos"], alive, dt, episode_id)
+    out["q_ddot_p95"] = PercentileOverEpisodes(samples, index.reshape(-1)[step], n, 95.0)
+  for key, values in (per_episode or {}).items():
+    v = np.asarray(_np(values), dtype=np.float64)
+    if v.shape != (n,):
+      raise ValueError(f"per_episode[{key!r}] must have one value per episode ({n}), got {v.shape}")
+    finite = np.isfinite(v)
+    out[key] = RatioOverEpisodes(np.where(finite, v, 0.0), finite.astype(np.float64))
+  return out
+
+
+def bootstrap_weights(num_episodes: int, resamples: int, rng: np.random.Generator) -> np.ndarray:
+  """(resamples, n) float: how often each episode is drawn in each resample of n episode ids
+  drawn uniformly with replacement."""
+  draws = rng.integers(0, num_episodes, size=(resamples, num_episodes))
+  offsets = num_episodes * np.arange(resamples)[:, None]
+  flat = np.bincount((draws + offsets).reshape(-1), minlength=resamples * num_episodes)
+  return flat.reshape(resamples, num_episodes).astype(np.float64)
+
+
+def bootstrap_intervals(
+  statistics: dict[str, EpisodeStatistic],
+  resamples: int = DEFAULT_BOOTSTRAP_RESAMPLES,
+  level: float = DEFAULT_CI_LEVEL,
+  seed: int = 0,
+) -> dict[str, list[float] | None]:
+  """Percentile-bootstrap confidence intervals [lo, hi] at `level` over episodes.
+
+  One set of `resamples` resamples of the episode ids with replacement (numpy Generator seeded
+  with `seed`) is shared by every metric; each metric is recomputed on each resample and the
+  interval is the (1 - level) / 2 and (1 + level) / 2 percentiles of those values (resamples
+  where a metric is undefined, e.g. no scored episode drawn, are left out). None for a metric
+  whose resamples are all undefined.
+  """
+  if resamples < 1 or not 0.0 < level < 1.0:
+    raise ValueError(f"need resamples >= 1 and 0 < level < 1, got {resamples} and {level}")
+  sizes = {
+    s.num_episodes if isinstance(s, PercentileOverEpisodes) else len(s.sums)
+    for s in statistics.values()
+  }
+  if len(sizes) > 1:
+    raise ValueError(f"the statistics disagree on the number of episodes: {sorted(sizes)}")
+  if not statistics:
+    return {}
+  weights = bootstrap_weights(sizes.pop(), resamples, np.random.default_rng(seed))
+  tails = [50.0 * (1.0 - level), 50.0 * (1.0 + level)]
+  out: dict[str, list[float] | None] = {}
+  for key, stat in statistics.items():
+    values = stat.evaluate(weights)
+    values = values[np.isfinite(values)]
+    out[key] = [float(v) for v in np.percentile(values, tails)] if values.size else None
   return out
