@@ -57,9 +57,9 @@ pytestmark = pytest.mark.skipif(
 
 
 @contextmanager
-def chromium(url: str, profile: Path) -> Iterator[subprocess.Popen]:
+def chromium(url: str, profile: Path, *flags: str) -> Iterator[subprocess.Popen]:
   process = subprocess.Popen(
-    [str(CHROMIUM), *FLAGS, f"--user-data-dir={profile}", url],
+    [str(CHROMIUM), *FLAGS, *flags, f"--user-data-dir={profile}", url],
     stdout=subprocess.DEVNULL,
     stderr=subprocess.DEVNULL,
     start_new_session=True,  # its own process group: stopped with all its helpers below
@@ -77,6 +77,11 @@ def chromium(url: str, profile: Path) -> Iterator[subprocess.Popen]:
 
 def page_state(profile: Path) -> str:
   """The class of the page's state banner (active / hold / off), read over DevTools."""
+  return evaluate(profile, "document.getElementById('state').className")
+
+
+def evaluate(profile: Path, expression: str):
+  """The value of a JavaScript expression in the page, over DevTools."""
   from websockets.sync.client import connect
 
   port = int((profile / "DevToolsActivePort").read_text().split()[0])
@@ -85,7 +90,7 @@ def page_state(profile: Path) -> str:
   request = {
     "id": 1,
     "method": "Runtime.evaluate",
-    "params": {"expression": "document.getElementById('state').className", "returnByValue": True},
+    "params": {"expression": expression, "returnByValue": True},
   }
   with connect(page["webSocketDebuggerUrl"], open_timeout=5) as devtools:
     devtools.send(json.dumps(request))
@@ -153,3 +158,31 @@ def test_page_test_input_drives_the_polled_commands(tmp_path):
   assert released and all(c.hold and "dead-man" in c.status for c in released)
   assert all(c.loco[0] == 0.0 for c in released)
   assert shown == {"following": "active", "released": "hold"}
+
+
+def test_the_page_works_with_the_token_over_https(tmp_path):
+  """Off loopback the server needs the token for everything and TLS: the browser's first load
+  carries `?token=`, the cookie it gets authenticates the script and the WebSocket (whose URL no
+  longer has the token), and the page takes the token out of its address bar. (Served here on
+  loopback with TLS and a token, which is what a network bind requires.)"""
+  from tests.deploy.test_teleop_security import TOKEN, make_cert
+
+  cert, key = make_cert(tmp_path)
+  config = TeleopConfig.from_metadata(synthetic_metadata())
+  profile = tmp_path / "profile"
+  with TeleopServer(config, port=0, token=TOKEN, certfile=str(cert), keyfile=str(key)) as server:
+    url = f"https://127.0.0.1:{server.port}/?token={TOKEN}&test=1"
+    with chromium(url, profile, "--ignore-certificate-errors"):
+      start = time.monotonic()
+      while time.monotonic() - start < START_TIMEOUT_S:
+        server.command(time.monotonic() - start)
+        if server.counters["calibrations"] == 1 and server.counters["received"] > 20:
+          break
+        time.sleep(0.02)
+      counters = dict(server.counters)
+      location = evaluate(profile, "location.href")
+      state = page_state(profile)
+  assert counters["calibrations"] == 1 and counters["received"] > 20, counters
+  assert counters["refused"] == 0, counters  # the script and the WebSocket: by the cookie
+  assert TOKEN not in location and location.endswith("/?test=1"), location
+  assert state in ("active", "hold"), state  # connected (status frames arrive)

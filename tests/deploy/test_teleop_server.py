@@ -1,15 +1,16 @@
-"""The teleop server as the control loop sees it: the watchdog and the dead-man hold, the token
-for non-loopback binds, one controlling client, the page over HTTP, TLS, and fuzzed frames that
-are counted as rejected without ever hurting the server."""
+"""The teleop server as the control loop sees it: the watchdog and the dead-man hold (under a
+flood too), the token for non-loopback binds, one controlling client, the page over HTTP, and
+fuzzed frames that are counted as rejected without ever hurting the server. TLS, the page's
+token and the masked URL: test_teleop_security.py."""
 
 from __future__ import annotations
 
 import contextlib
 import json
 import math
-import shutil
-import ssl
+import select
 import subprocess
+import sys
 import time
 import urllib.error
 import urllib.request
@@ -24,7 +25,7 @@ from websockets.sync.client import connect
 from cwi.deploy.teleop import TeleopOptions, load_config, open_source, run_teleop
 from cwi.deploy.teleop.mapping import TeleopConfig
 from cwi.deploy.teleop.messages import MessageError, parse_message
-from cwi.deploy.teleop.server import MAX_FRAME_BYTES, TeleopServer
+from cwi.deploy.teleop.server import CLOCK_DRIFT, MAX_FRAME_BYTES, ClientClock, TeleopServer
 from cwi.deploy.teleop.testing import scripted_message, synthetic_metadata
 
 CALIBRATE = json.dumps({"v": 1, "type": "calibrate"})
@@ -46,15 +47,16 @@ def wait_for(predicate, timeout: float = 3.0) -> None:
 
 
 def stream(ws, server: TeleopServer, start_s: float, frames: int, grip: float = 1.0) -> float:
-  """`frames` scripted xr frames at 50 Hz, polling the server like a control loop; returns
-  when (time.monotonic()) the last one was sent."""
+  """`frames` scripted xr frames at 50 Hz, polling the server like a control loop; returns the
+  last one's `t`. A frame's `t` is its send time on the client's clock (time.monotonic(), as
+  the page's is performance.now()): the watchdog times frames by it."""
   sent = math.nan
   for i in range(frames):
     message = scripted_message(start_s + 0.02 * i)
     for side in ("left", "right"):
       message[side]["buttons"][1] = grip
+    message["t"] = sent = time.monotonic()
     ws.send(json.dumps(message))
-    sent = time.monotonic()
     server.command(start_s + 0.02 * i)
     time.sleep(0.02)
   return sent
@@ -74,13 +76,10 @@ def test_watchdog_holds_within_200_ms_and_on_disconnect(config):
       while not (held := server.command(t)).hold:
         t += 0.005
         time.sleep(0.005)
-      # From the server's receipt of the last frame (its clock is time.monotonic): what the
-      # watchdog promises, free of the socket's and the scheduler's delays before it.
-      elapsed = time.monotonic() - server._last_valid
+      # From the client's send of the last frame (its `t`, read just before the send): never
+      # early, and late by at most this machine's scheduling slack.
+      elapsed = time.monotonic() - last_sent
       assert 0.2 <= elapsed <= 0.2 + TOLERANCE_S, elapsed
-      # Seen from the client, never early either (its clock reads the send a hair after the
-      # server may already have taken the frame).
-      assert time.monotonic() - last_sent >= 0.2 - 0.01
       assert "no input for" in held.status
       np.testing.assert_allclose(held.loco, [0.0, 0.0, 0.0, before.loco[3]])
       np.testing.assert_allclose(held.hand_keypoints, before.hand_keypoints, atol=0.02)
@@ -116,8 +115,11 @@ def test_non_loopback_bind_needs_a_token(config):
     TeleopServer(config, host="0.0.0.0", port=0)
   with pytest.raises(ValueError, match="needs --token"):
     TeleopServer(config, host="robot.local", port=0, token="")
-  with TeleopServer(config, host="0.0.0.0", port=0, token="s3cret") as server:
-    assert "token=s3cret" in server.url
+  with (
+    pytest.warns(UserWarning, match="in clear"),
+    TeleopServer(config, host="0.0.0.0", port=0, token="s3cret", insecure_no_tls=True) as server,
+  ):
+    assert "s3cret" not in server.url
     base = f"ws://127.0.0.1:{server.port}/ws"
     for url in (base, base + "?token=wrong", base + "?token="):
       with pytest.raises(InvalidStatus) as error, connect(url):
@@ -161,27 +163,10 @@ def test_oversized_frame_closes_only_that_connection(config):
       wait_for(lambda: server.counters["received"] == 1)
 
 
-@pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is not installed")
-def test_tls(config, tmp_path):
-  cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
-  subprocess.run(
-    ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj",
-     "/CN=localhost", "-keyout", str(key), "-out", str(cert)],
-    check=True, capture_output=True,
-  )  # fmt: skip
-  with pytest.raises(ValueError, match="both --certfile and --keyfile"):
-    TeleopServer(config, port=0, certfile=str(cert))
-  client = ssl.create_default_context(cafile=str(cert))
-  client.check_hostname = False
-  with TeleopServer(config, port=0, certfile=str(cert), keyfile=str(key)) as server:
-    assert server.url.startswith("https://") and server.ws_url.startswith("wss://")
-    with connect(server.ws_url, ssl=client) as ws:
-      ws.send(json.dumps(scripted_message(0.0)))
-      wait_for(lambda: server.counters["received"] == 1)
-
-
 # Fuzzing over a live connection: every frame is counted exactly once, as received if the
-# validator accepts it and as rejected (with an error frame) otherwise.
+# validator accepts it and as rejected (with an error frame) otherwise, or as stale (an xr frame
+# whose `t` says it is older than the watchdog allows is dropped before validation). The
+# frames carry a fresh `t` (made when hypothesis draws the example) unless `t` is the mutation.
 
 json_values = st.recursive(
   st.none()
@@ -201,11 +186,14 @@ json_values = st.recursive(
 )
 
 
+def _fresh(**changes) -> str:
+  return json.dumps({**scripted_message(1.0), "t": time.monotonic(), **changes}, allow_nan=True)
+
+
 def _mutations():
-  valid = scripted_message(1.0)
   return st.builds(
-    lambda key, value: json.dumps({**valid, key: value}, allow_nan=True),
-    st.sampled_from(sorted(valid)),
+    lambda key, value: _fresh(**{key: value}),
+    st.sampled_from(sorted(scripted_message(1.0))),
     json_values,
   )
 
@@ -216,7 +204,7 @@ frames = (
   | st.binary(max_size=256)
   | st.just("[" * 5000)
   | st.just(json.dumps({"v": 1, "type": "xr", "t": 0, "head": {"pos": list(range(100_000))}}))
-  | st.just(json.dumps(scripted_message(1.0)))
+  | st.builds(_fresh)
 )
 
 
@@ -244,15 +232,20 @@ def test_fuzzed_frames_are_counted_and_never_hurt_the_server(fuzz_target, frame)
   except MessageError:
     valid = False
   ws.send(frame)
-  key = "received" if valid else "rejected"
-  wait_for(lambda: server.counters[key] == before[key] + 1)
+  keys = ("received", "rejected", "stale")
+
+  def total(counters: dict) -> int:
+    return sum(counters[key] for key in keys)
+
+  wait_for(lambda: total(server.counters) == total(before) + 1)
+  after = dict(server.counters)
+  assert total(after) == total(before) + 1, (before, after)
+  # A valid frame is never rejected, an invalid one never accepted.
+  assert after["rejected" if valid else "received"] == before["rejected" if valid else "received"]
   # Each rejected frame is answered by an error frame (status frames come in between).
   kinds = []
-  while not valid and "error" not in kinds:
+  while after["rejected"] > before["rejected"] and "error" not in kinds:
     kinds.append(json.loads(ws.recv(timeout=2.0))["type"])
-  assert server.counters["received"] + server.counters["rejected"] == (
-    before["received"] + before["rejected"] + 1
-  )
   command = server.command(time.monotonic())
   assert np.all(np.isfinite(command.loco)) and np.all(np.isfinite(command.hand_keypoints))
 
@@ -313,3 +306,95 @@ def test_a_full_outbox_drops_the_reply_and_counts_it(config):
     server._post(outbox, "first")
     server._post(outbox, "second")  # full: dropped, never blocking
     assert outbox.qsize() == 1 and server.counters["dropped_replies"] == 1
+
+
+def test_client_clock_puts_send_times_on_the_server_clock():
+  clock = ClientClock()
+  # The client's clock reads 1000 s less than ours; the network takes 2 ms, sometimes 5 ms.
+  assert clock.sent_at(t=1.0, receipt=1001.002) == pytest.approx(1001.002)
+  assert clock.sent_at(t=1.1, receipt=1001.105) == pytest.approx(1001.102, abs=2e-4)
+  # A frame that waited 0.8 s in a backlog is dated to its send, not to its receipt.
+  assert clock.sent_at(t=1.2, receipt=1002.0) == pytest.approx(1001.202, abs=1e-3)
+  # A backlog that lasts cannot pass its frames off as fresh: the estimate rises by at most
+  # CLOCK_DRIFT per second (11 s since the first frame here; 0.798 s late, beyond the 2 ms).
+  for k in range(1, 11):
+    sent = clock.sent_at(t=1.2 + k, receipt=1002.0 + k)
+  assert 1002.0 + 10 - sent == pytest.approx(0.798 - 11 * CLOCK_DRIFT, abs=1e-4)
+  # A client clock 1e-4 slower than ours over an hour: fresh frames still look fresh.
+  slow = ClientClock()
+  for k in range(3601):
+    sent = slow.sent_at(t=k * (1 - 1e-4), receipt=100.0 + k + 0.002)
+  assert 100.0 + 3600.002 - sent < 0.01
+  # The client's clock restarts (a `t` going back): the estimate starts again.
+  assert slow.sent_at(t=0.5, receipt=5000.0) == pytest.approx(5000.0)
+
+
+# A flood: a client that sends far faster than the server can take frames builds a backlog
+# (socket buffers, then the server's queue). The client runs in its own process, as a browser
+# would (a thread here would share the server's interpreter lock), and imports nothing of cwi
+# (a fast start). Its frames carry its own send time as `t` (time.monotonic(): one clock for
+# all processes of this machine), as the page's carry performance.now().
+FLOOD_CLIENT = r"""
+import json, sys, time
+from websockets.sync.client import connect
+
+url, template, seconds = sys.argv[1], json.loads(sys.argv[2]), float(sys.argv[3])
+with connect(url) as ws:
+  ws.send(json.dumps({"v": 1, "type": "calibrate"}))
+  start = sent = time.monotonic()
+  count = 0
+  while sent - start < seconds:
+    template["t"] = time.monotonic()
+    ws.send(json.dumps(template))
+    sent = time.monotonic()
+    count += 1
+  print(json.dumps({"last_sent": sent, "count": count, "seconds": sent - start}), flush=True)
+  time.sleep(10.0)  # connected but quiet: only the watchdog can hold
+"""
+FLOOD_S = 2.0
+DRAIN_S = 2.0
+"""How long after the flood the command is watched (the old server followed for 1.17 s)."""
+
+
+def test_watchdog_holds_within_200_ms_of_the_last_send_after_a_flood(config):
+  with TeleopServer(config, port=0) as server:
+    client = subprocess.Popen(
+      [sys.executable, "-c", FLOOD_CLIENT, server.ws_url, json.dumps(scripted_message(0.0)), "2"],
+      stdout=subprocess.PIPE,
+      text=True,
+    )
+    try:
+      followed = False
+      report = None
+      polls = []  # (time.monotonic(), hold) after the flood
+      deadline = time.monotonic() + 30.0
+      while time.monotonic() < deadline:
+        command = server.command(time.monotonic())
+        now = time.monotonic()
+        if report is None:
+          followed = followed or not command.hold
+          if client.poll() is not None:
+            raise AssertionError(f"the flood client exited with {client.returncode}")
+          # The client prints once, when it stops; a non-blocking check of its pipe.
+          if select.select([client.stdout], [], [], 0)[0]:
+            report = json.loads(client.stdout.readline())
+        else:
+          polls.append((now, command.hold))
+          if now > report["last_sent"] + DRAIN_S:
+            break
+        time.sleep(0.005)
+      assert report is not None, "the flood client never finished"
+      rate = report["count"] / report["seconds"]
+      late = [now - report["last_sent"] for now, hold in polls if not hold]
+      # After the last send + 200 ms (+ the scheduling slack of this machine) never following.
+      assert not late or max(late) <= 0.2 + TOLERANCE_S, (
+        f"followed {max(late):.2f} s after the last send ({rate:.0f} msgs/s, {server.counters})"
+      )
+      assert followed, f"never followed the flood ({server.counters})"
+      assert server.counters["stale"] > 0, f"no backlog built ({rate:.0f} msgs/s)"
+      # Held by the watchdog (while the backlog drains, its frames are dropped as stale).
+      status = server.command(time.monotonic()).status
+      assert polls[-1][1] and ("no input for" in status or "stale" in status), status
+    finally:
+      client.kill()
+      client.wait(timeout=5)

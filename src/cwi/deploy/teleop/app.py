@@ -27,15 +27,20 @@ class TeleopOptions:
   device: str = "/dev/input/js0"
   """`--source gamepad`: the joystick device."""
   host: str = "127.0.0.1"
-  """Bind address; anything but loopback needs --token. From a Quest on USB: `adb reverse
-  tcp:PORT tcp:PORT` and open http://localhost:PORT/ in its browser (WebXR needs https or
-  localhost)."""
+  """Bind address; anything but loopback needs --token and TLS (--certfile/--keyfile). From a
+  Quest on USB: `adb reverse tcp:PORT tcp:PORT` and open http://localhost:PORT/ in its browser
+  (WebXR needs https or localhost)."""
   port: int = 8765
   token: str | None = None
-  """Shared secret; the page passes it on from its URL (`/?token=...`)."""
+  """Shared secret, needed for the page and the WebSocket: open `/?token=...` once (the page
+  then holds a cookie). Printed masked."""
   certfile: str | None = None
-  """TLS certificate (PEM) to serve https/wss (for a headset on the network)."""
+  """TLS certificate (PEM) to serve https/wss; required off loopback."""
   keyfile: str | None = None
+  """The certificate's private key (PEM)."""
+  insecure_no_tls: bool = False
+  """Off loopback, serve plain http anyway: the token and the stream cross the network in
+  clear. Only on a network you trust."""
   rate_hz: float = 50.0
   """Polling rate of the loop that prints the commands."""
   duration_s: float = 0.0
@@ -76,6 +81,7 @@ def open_source(options: TeleopOptions, config: TeleopConfig | None = None) -> C
     token=options.token,
     certfile=options.certfile,
     keyfile=options.keyfile,
+    insecure_no_tls=options.insecure_no_tls,
   )
 
 
@@ -87,7 +93,10 @@ def run_teleop(options: TeleopOptions, log: Callable[[str], None] = print) -> No
   source = open_source(options)
   url = getattr(source, "url", None)
   if url:
-    log(f"teleop page: {url}   (test input: append ?test=1)")
+    note = "   (token masked: use the --token you gave)" if options.token else ""
+    log(f"teleop page: {url}{note}   (test input: add test=1 to the query)")
+    if getattr(source, "warning", ""):
+      log(source.warning)
     log(f"Quest on USB: adb reverse tcp:{options.port} tcp:{options.port}, then open the page")
   period, start = 1.0 / options.rate_hz, time.monotonic()
   next_print = 0.0

@@ -15,7 +15,9 @@ and a `"type"`:
   pose, `left` / `right` the controllers' grip poses (null while a controller is not tracked).
   `buttons` are the xr-standard gamepad button values in [0, 1] (0 trigger, 1 squeeze, 3
   thumbstick press, 4 A/X, 5 B/Y), `axes` the gamepad axes in [-1, 1] (2, 3: thumbstick x, y).
-  `t` is the page's clock (s), only reported back.
+  `t` is the send time on the page's monotonic clock (s; `performance.now()`'s timeline): the
+  server times its watchdog by it, so a frame that waited in a backlog counts as old as it is
+  (the server learns the clocks' offset per connection; see `server.ClientClock`).
 - `calibrate`: ``{"v": 1, "type": "calibrate"}``: calibrate on the next `xr` frame.
 
 The server answers with `status` frames (about 10 Hz: hold state, counters, the last command)
@@ -105,6 +107,11 @@ def _reject_constant(name: str) -> Any:
 
 def parse_message(raw: str | bytes | bytearray | memoryview) -> Message:
   """The message in one WebSocket frame, or MessageError."""
+  return validate_message(decode_message(raw))
+
+
+def decode_message(raw: str | bytes | bytearray | memoryview) -> Any:
+  """The JSON value in one WebSocket frame (not validated yet), or MessageError."""
   if not isinstance(raw, str):
     raise MessageError("", "a JSON text frame (binary frames are not accepted)")
   if len(raw) > MAX_MESSAGE_BYTES:  # chars <= bytes; the encoded check follows
@@ -117,7 +124,19 @@ def parse_message(raw: str | bytes | bytearray | memoryview) -> Message:
     raise
   except (ValueError, RecursionError) as error:
     raise MessageError("", f"valid JSON ({type(error).__name__}: {str(error)[:80]})") from None
-  return validate_message(data)
+  return data
+
+
+def frame_time(data: Any) -> float | None:
+  """The `t` of a decoded xr message when it is a valid one, else None: a cheap look before the
+  full validation, so the server can drop a stale frame of a backlog without validating it."""
+  if not isinstance(data, dict) or data.get("type") != "xr" or data.get("v") != PROTOCOL_VERSION:
+    return None
+  t = data.get("t")
+  if isinstance(t, bool) or not isinstance(t, int | float):
+    return None
+  t = float(t)
+  return t if math.isfinite(t) and abs(t) <= MAX_ABS_TIME else None
 
 
 def validate_message(data: Any) -> Message:

@@ -9,23 +9,39 @@ Safety: every frame is validated (`messages.parse_message`); a rejected one is c
 answered with an error frame, never raised. The command holds (zero velocity, height, head and
 hands where they are; `hold=True`) while no client is connected, before calibration, when no
 valid xr frame came for `hold_timeout_s`, and while the dead-man (squeeze) is released. Only
-one client controls at a time. Binding to anything but loopback needs a token, which the page
-passes on in the WebSocket URL (`/ws?token=...`, from its own URL's `token` query).
+one client controls at a time.
+
+The watchdog times a frame by the client's own send time (its `t`, the page's monotonic clock,
+put on our clock by `ClientClock`), not by when the server got to it: a frame that waited in a
+backlog (a flood, a stalled network) is as old as it is, one older than `hold_timeout_s` is
+dropped as stale (counted), so the hold engages `hold_timeout_s` after the client's last send
+whatever the backlog.
+
+Off loopback: a token is required, and TLS (`certfile`/`keyfile`) unless `insecure_no_tls`
+says, loudly, that the token and the stream may cross the network in clear. Everything served
+needs the token then: the page's first load carries it in its URL (`/?token=...`) and gets a
+cookie (a value derived from the token, HttpOnly, SameSite=Strict) that authenticates its script,
+its reloads and its WebSocket; scripts may pass `?token=` to `/ws` instead. The URL the server
+prints masks the token.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import hashlib
 import hmac
 import ipaddress
 import json
 import logging
 import math
+import socket
 import ssl
 import threading
 import time
+import warnings
 from collections.abc import Callable
+from http.cookies import CookieError, SimpleCookie
 from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
@@ -50,7 +66,9 @@ from cwi.deploy.teleop.messages import (
   Calibrate,
   MessageError,
   XrFrame,
-  parse_message,
+  decode_message,
+  frame_time,
+  validate_message,
 )
 
 STATIC_DIR = Path(__file__).parent / "static"
@@ -63,6 +81,12 @@ rejects them one by one."""
 STATUS_PERIOD_S = 0.1
 OUTBOX_SIZE = 64
 """Replies (status, errors) queued per client; beyond, they are dropped."""
+PAGE_COOKIE = "cwi_teleop"
+"""The cookie that authenticates the page after its first load with `?token=`."""
+MASKED_TOKEN = "********"
+CLOCK_DRIFT = 1e-3
+"""How fast (s/s) the client clock's offset estimate may rise: real clocks drift by ~1e-5 s/s;
+a backlog that builds faster than this cannot pass its frames off as fresh."""
 
 
 def is_loopback(host: str) -> bool:
@@ -72,6 +96,31 @@ def is_loopback(host: str) -> bool:
     return ipaddress.ip_address(host).is_loopback
   except ValueError:
     return False
+
+
+class ClientClock:
+  """A client's send times on our clock, from its messages' own `t` (one per connection).
+
+  offset = min over frames of (receipt - t): our clock minus the client's, plus the least
+  delay seen, so `t + offset` is never before the true send (a frame looks at most that least
+  delay younger than it is, well under a millisecond on a LAN). The minimum may rise by
+  CLOCK_DRIFT per second, so a client clock a little slower than ours does not make fresh
+  frames look old over a long session. A `t` that goes back (the client's clock restarted)
+  starts the estimate again: a backlog keeps its frames' order, so it never does that."""
+
+  def __init__(self) -> None:
+    self.offset = math.nan
+    self.last_t = -math.inf
+    self.last_receipt = math.nan
+
+  def sent_at(self, t: float, receipt: float) -> float:
+    if math.isnan(self.offset) or t < self.last_t:
+      self.offset = receipt - t
+    else:
+      drift = CLOCK_DRIFT * (receipt - self.last_receipt)
+      self.offset = min(self.offset + drift, receipt - t)
+    self.last_t, self.last_receipt = t, receipt
+    return t + self.offset
 
 
 class TeleopServer:
@@ -85,28 +134,61 @@ class TeleopServer:
     token: str | None = None,
     certfile: str | None = None,
     keyfile: str | None = None,
+    insecure_no_tls: bool = False,
     clock: Callable[[], float] = time.monotonic,
   ) -> None:
-    if not token and not is_loopback(host):
+    loopback = is_loopback(host)
+    if not token and not loopback:
       raise ValueError(
         f"binding the teleop server to {host!r} (not loopback) needs --token: anyone on the "
         "network could drive the robot otherwise"
       )
     if (certfile is None) != (keyfile is None):
       raise ValueError("TLS needs both --certfile and --keyfile")
+    if certfile is None and not loopback and not insecure_no_tls:
+      raise ValueError(
+        f"binding the teleop server to {host!r} (not loopback) needs TLS: --certfile CERT.pem "
+        "--keyfile KEY.pem (the token and the operator's stream would cross the network in "
+        "clear otherwise); --insecure-no-tls accepts that risk"
+      )
     self.config = config
     self.host = host
     self.token = token or None
     self._ssl: ssl.SSLContext | None = None
     if certfile is not None:
       self._ssl = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
-      self._ssl.load_cert_chain(certfile, keyfile)
+      try:
+        self._ssl.load_cert_chain(certfile, keyfile)
+      except (OSError, ssl.SSLError) as error:
+        raise ValueError(
+          f"--certfile {certfile} / --keyfile {keyfile}: expected a PEM certificate and its "
+          f"private key ({type(error).__name__}: {error})"
+        ) from error
+    self.warning = ""
+    """Said where the operator looks (`cwi teleop`, `cwi sim2sim` print it); '' when safe."""
+    if self._ssl is None and not loopback:
+      self.warning = (
+        f"WARNING: --insecure-no-tls: serving plain http on {host}; the token and every frame "
+        "cross the network in clear (anyone on it can read the token and drive the robot)"
+      )
+      warnings.warn(self.warning, UserWarning, stacklevel=2)
+    # What the page's cookie holds: derived from the token, so the browser never stores it.
+    self._page_key = (
+      hmac.new(self.token.encode(), b"cwi-teleop-page", hashlib.sha256).hexdigest()
+      if self.token
+      else ""
+    )
     self._clock = clock
     self._lock = threading.Lock()
     self._shaper = CommandShaper(config)
     self._calibration: Calibration | None = None
     self._targets: Targets | None = None
-    self._last_valid = -math.inf
+    self._client_clock = ClientClock()
+    self._last_sent = -math.inf
+    """The last fresh frame's send time (our clock): what the watchdog times."""
+    self._last_received = -math.inf
+    self._last_lag = 0.0
+    """Receipt minus send time of the last frame (s): its age when it came."""
     self._last_frame_t = math.nan
     self._calibrate_requested = False
     self._gesture_held = False
@@ -119,6 +201,7 @@ class TeleopServer:
       "refused": 0,
       "calibrations": 0,
       "dropped_replies": 0,
+      "stale": 0,
     }
     self.last_error = ""
     self._port = port
@@ -143,9 +226,20 @@ class TeleopServer:
 
   @property
   def url(self) -> str:
+    """The page's URL to print: the token masked (the operator has it; logs need not)."""
+    return self.page_url(reveal_token=False)
+
+  def page_url(self, reveal_token: bool = False) -> str:
     scheme = "https" if self._ssl else "http"
-    host = "localhost" if is_loopback(self.host) else self.host
-    query = f"?token={self.token}" if self.token else ""
+    if is_loopback(self.host):
+      host = "localhost"
+    elif self.host in ("", "0.0.0.0", "::"):
+      host = socket.gethostname()  # every interface: this machine's name is the best guess
+    else:
+      host = self.host
+    query = ""
+    if self.token:
+      query = f"?token={self.token if reveal_token else MASKED_TOKEN}"
     return f"{scheme}://{host}:{self._port}/{query}"
 
   @property
@@ -194,9 +288,14 @@ class TeleopServer:
       return "no client connected"
     if self._calibration is None:
       return "not calibrated (arms hanging, look ahead, press both thumbsticks)"
-    age = self._clock() - self._last_valid
-    if age > self.config.hold_timeout_s:
-      return f"no input for {age * 1e3:.0f} ms" if math.isfinite(age) else "no input yet"
+    now, timeout = self._clock(), self.config.hold_timeout_s
+    age = now - self._last_sent
+    if age > timeout:
+      if not math.isfinite(age):
+        return "no input yet"
+      if now - self._last_received <= timeout:
+        return f"input {self._last_lag * 1e3:.0f} ms late (stale frames dropped)"
+      return f"no input for {age * 1e3:.0f} ms"
     if self._targets is None or not self._targets.deadman:
       return "dead-man released (squeeze a grip)"
     return ""
@@ -236,29 +335,52 @@ class TeleopServer:
 
   def _process_request(self, connection: ServerConnection, request: Request) -> Response | None:
     url = urlsplit(request.path)
-    if url.path == WEBSOCKET_PATH:
-      if self.token is not None:
-        given = parse_qs(url.query).get("token", [""])[0]
-        if not hmac.compare_digest(given.encode(), self.token.encode()):
-          with self._lock:
-            self.counters["refused"] += 1
-          return connection.respond(403, "missing or wrong token\n")
-      return None
     name = STATIC_FILES.get(url.path)
-    if name is None:
+    if url.path != WEBSOCKET_PATH and name is None:
       return connection.respond(404, "not found\n")
+    by_query = self._query_token_ok(url.query)
+    if self.token is not None and not (by_query or self._cookie_ok(request)):
+      with self._lock:
+        self.counters["refused"] += 1
+      return connection.respond(
+        403, "missing or wrong token: open the page with ?token=<the --token cwi was given>\n"
+      )
+    if url.path == WEBSOCKET_PATH:
+      return None
     path = STATIC_DIR / name
     response = connection.respond(200, path.read_text(encoding="utf-8"))
     del response.headers["Content-Type"]
     response.headers["Content-Type"] = CONTENT_TYPES[path.suffix]
     response.headers["Cache-Control"] = "no-store"
+    # The URL may hold the token: no Referer carries it anywhere.
+    response.headers["Referrer-Policy"] = "no-referrer"
+    if by_query:
+      secure = "; Secure" if self._ssl is not None else ""
+      response.headers["Set-Cookie"] = (
+        f"{PAGE_COOKIE}={self._page_key}; Path=/; HttpOnly; SameSite=Strict{secure}"
+      )
     return response
+
+  def _query_token_ok(self, query: str) -> bool:
+    if self.token is None:
+      return False
+    given = parse_qs(query).get("token", [""])[0]
+    return hmac.compare_digest(given.encode(), self.token.encode())
+
+  def _cookie_ok(self, request: Request) -> bool:
+    cookies: SimpleCookie = SimpleCookie()
+    for header in request.headers.get_all("Cookie"):
+      with contextlib.suppress(CookieError):  # a malformed header is no cookie of ours
+        cookies.load(header)
+    given = cookies[PAGE_COOKIE].value if PAGE_COOKIE in cookies else ""
+    return bool(self._page_key) and hmac.compare_digest(given.encode(), self._page_key.encode())
 
   async def _handle(self, ws: ServerConnection) -> None:
     with self._lock:
       busy = self._client is not None
       if not busy:
         self._client = ws
+        self._client_clock = ClientClock()
     if busy:
       with contextlib.suppress(ConnectionClosed):
         await ws.send(_error_frame("", "another client is already connected"))
@@ -287,7 +409,7 @@ class TeleopServer:
         task.cancel()
       with self._lock:
         self._client = None
-        self._last_valid = -math.inf
+        self._last_sent = self._last_received = -math.inf
 
   def _post(self, outbox: asyncio.Queue[str], frame: str) -> None:
     try:
@@ -303,23 +425,37 @@ class TeleopServer:
 
   def _on_frame(self, raw: str | bytes) -> str | None:
     """Handle one frame; returns the error frame to send back, if any. Never raises."""
+    receipt = self._clock()
     try:
-      message = parse_message(raw)
+      data = decode_message(raw)
+      t = frame_time(data)
+      sent = math.nan
+      if t is not None:
+        with self._lock:
+          sent = self._client_clock.sent_at(t, receipt)
+          self._last_received, self._last_lag = receipt, receipt - sent
+          if receipt - sent > self.config.hold_timeout_s:
+            # Older than the watchdog allows: dropped before the (costly) validation, so a
+            # backlog drains fast; it must not move the robot, nor use up a pending
+            # calibration request (the operator's pose then is not the pose now).
+            self.counters["stale"] += 1
+            return None
+      message = validate_message(data)
     except MessageError as error:
       return self._reject(error.field, error.expected)
     except Exception as error:  # a validator bug must not kill it
       return self._reject("", f"unexpected {type(error).__name__}")
     with self._lock:
+      self.counters["received"] += 1
       if isinstance(message, Calibrate):
-        self.counters["received"] += 1
         self._calibrate_requested = True
         return None
-      return self._on_xr(message)
+      return self._on_xr(message, sent)
 
-  def _on_xr(self, frame: XrFrame) -> str | None:
-    """A valid xr frame (lock held): refresh the watchdog, calibrate if asked, map."""
-    self.counters["received"] += 1
-    self._last_valid = self._clock()
+  def _on_xr(self, frame: XrFrame, sent: float) -> str | None:
+    """A valid, fresh xr frame sent at `sent` (our clock; lock held): refresh the watchdog,
+    calibrate if asked, map."""
+    self._last_sent = sent
     self._last_frame_t = frame.t
     gesture = calibration_gesture(frame)
     reply = None

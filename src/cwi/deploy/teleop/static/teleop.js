@@ -1,15 +1,20 @@
 // cwi teleop page: streams the WebXR headset and controller poses to the server (message schema:
 // cwi/deploy/teleop/messages.py) and shows the server's hold state. Plain JS, nothing fetched.
-// `?test=1` replays a scripted controller trajectory (no headset needed); `?token=...` is
-// passed on to the WebSocket (required when the server binds beyond loopback).
+// `?test=1` replays a scripted controller trajectory (no headset needed). `?token=...` (required
+// when the server binds beyond loopback) authenticates the first load; the server answers with
+// a cookie that authenticates the rest (this script, reloads, the WebSocket), so the token is
+// taken out of the address bar (and the history) at once.
 'use strict';
 
 const VERSION = 1;
 const params = new URLSearchParams(location.search);
 const TEST = params.has('test') && params.get('test') !== '0';
-const TOKEN = params.get('token') || '';
-const WS_URL = (location.protocol === 'https:' ? 'wss://' : 'ws://') + location.host + '/ws' +
-  (TOKEN ? '?token=' + encodeURIComponent(TOKEN) : '');
+if (params.has('token')) {
+  params.delete('token');
+  const query = params.toString();
+  history.replaceState(null, '', location.pathname + (query ? '?' + query : '') + location.hash);
+}
+const WS_URL = (location.protocol === 'https:' ? 'wss://' : 'ws://') + location.host + '/ws';
 const MAX_BUFFERED = 16384;  // bytes queued: skip frames rather than send stale ones late
 
 let ws = null;
