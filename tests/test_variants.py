@@ -49,3 +49,46 @@ def test_single_stage_and_missing_methods_are_refused_by_name() -> None:
       method(name)
   with pytest.raises(ValueError, match="known: cwi"):
     method("cwii")
+
+
+def test_no_amass_up_trains_on_homie_s_curriculum_targets(oli_dataset) -> None:
+  """w/o AMASS-up's random upper targets are HOMIE's (the paper: "as in HOMIE"): the curriculum
+  targets, starting next to q0 and widened by the reward-triggered ramp-up, not uniform draws over
+  the joint limits from the first step; evaluation keeps M_u."""
+  from cwi.baselines import homie
+  from cwi.env.cfg import make_env_cfg
+  from cwi.env.commands import UPPER_COMMAND
+  from cwi.variants import configure_env
+
+  for stage in ("teacher", "student"):
+    options = stage_options("no-amass-up", TrainOptions(stage=stage, teacher="t.pt"))
+    cfg = make_env_cfg("oli", stage, oli_dataset, 2)
+    cfg.commands[UPPER_COMMAND].source = options.upper_reference  # as `cwi train` does
+    configure_env("no-amass-up", cfg, stage, training=True)
+    upper = cfg.commands[UPPER_COMMAND]
+    assert isinstance(upper, homie.HomieUpperReferenceCommandCfg), type(upper)
+    assert (upper.source, upper.initial_ratio) == ("random_joints", 0.0)
+    assert cfg.curriculum[homie.CURRICULUM_TERM].func is homie.upper_ratio_curriculum
+    # Only the targets change: CWI's actions and rewards stay (no PD upper body, no squat term).
+    assert homie.UPPER_PD_ACTION not in cfg.actions
+    assert homie.KNEE_HEIGHT_TERM not in cfg.rewards
+  evaluated = make_env_cfg("oli", "student", oli_dataset, 2)
+  configure_env("no-amass-up", evaluated, "student", training=False)
+  assert type(evaluated.commands[UPPER_COMMAND]).__name__ == "UpperReferenceCommandCfg"
+  assert homie.CURRICULUM_TERM not in evaluated.curriculum
+
+
+def test_no_amass_up_training_runs_the_curriculum(tmp_path, oli_dataset) -> None:
+  """One teacher iteration of w/o AMASS-up: the curriculum's state (HOMIE's ratio) is in the
+  checkpoint, so the curriculum term ran in `cwi train`."""
+  import torch
+
+  from cwi.env.commands import UPPER_COMMAND
+  from cwi.learning.train import ENV_TERM_STATE, run_training
+  from tests.helpers import small_run
+
+  result = run_training(
+    small_run(tmp_path, oli_dataset, stage="teacher", method="no-amass-up"), log=lambda _: None
+  )
+  saved = torch.load(result.checkpoint, weights_only=False)
+  assert saved["infos"][ENV_TERM_STATE][UPPER_COMMAND] == {"ratio": 0.0, "last_check": 0}

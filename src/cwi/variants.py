@@ -43,17 +43,22 @@ class Method:
 DUAL_AGENT_PPO = "cwi.learning.dual_agent:DualAgentPPO"
 
 
+def _lazy(module: str, function: str) -> Callable:
+  """`module.function`, imported when first called (a baseline's module pulls in the env cfg,
+  which listing the methods does not need)."""
+
+  def call(*args: Any) -> None:
+    getattr(importlib.import_module(module), function)(*args)
+
+  return call
+
+
 def _module_hooks(module: str) -> dict[str, Callable]:
-  """`configure_env` / `configure_agent` of a baseline's module, imported when first called (it
-  pulls in the env cfg, which listing the methods does not need)."""
-
-  def configure_env(cfg: Any, stage: str, training: bool) -> None:
-    importlib.import_module(module).configure_env(cfg, stage, training)
-
-  def configure_agent(cfg: dict, stage: str) -> None:
-    importlib.import_module(module).configure_agent(cfg, stage)
-
-  return {"configure_env": configure_env, "configure_agent": configure_agent}
+  """`configure_env` / `configure_agent` of a baseline's module (imported when first called)."""
+  return {
+    "configure_env": _lazy(module, "configure_env"),
+    "configure_agent": _lazy(module, "configure_agent"),
+  }
 
 
 def _use_learner(runner_cfg: dict, class_name: str) -> None:
@@ -92,8 +97,10 @@ METHODS: dict[str, Method] = {
     Method(
       "no-amass-up",
       "w/o AMASS-up: upper body trained on random joint targets (as HOMIE), evaluated on M_u",
+      # HOMIE's targets: its action-ratio curriculum (cwi.baselines.homie), not uniform draws.
       teacher={"upper_reference": "random_joints"},
       student={"upper_reference": "random_joints"},
+      configure_env=_lazy("cwi.baselines.homie", "configure_random_upper_env"),
     ),
     Method(
       "hover",

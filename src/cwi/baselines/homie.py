@@ -16,8 +16,9 @@ What the CWI paper fixes, and how it is built here:
   starts at 0 and rises by 0.05 (capped at 1) when, once per episode length, the reset envs'
   mean velocity-tracking reward exceeds 0.8 of its maximum (HOMIE's rule, on CWI's `lin_vel_xy`
   term). The ratio lives on the upper command's target sampler, in the env.
-- 1 s target resampling with interpolation: CWI's `RandomUpperTargets` (as the w/o AMASS-up
-  ablation), with the curriculum's sampling of the targets.
+- 1 s target resampling with interpolation: CWI's `RandomUpperTargets`, with the curriculum's
+  sampling of the targets. The w/o AMASS-up ablation trains on the same curriculum targets
+  (`configure_random_upper_env`: the paper's "random targets as in HOMIE").
 - knee/height-coupled squat reward (`knee_height_coupling`, HOMIE's weight -0.75, loco group):
   |h - h_cmd| x sum_knees |k - 0.5|, k the knee angle in [0, 1] over its soft range: while the
   height is off, knees away from mid-range cost, so the legs bend to squat and straighten to
@@ -263,6 +264,26 @@ def knee_height_coupling(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> t
 # The method's hooks (`cwi.variants`).
 
 
+def use_curriculum_targets(env_cfg: ManagerBasedRlEnvCfg) -> None:
+  """In place: the upper reference on HOMIE's curriculum random targets (`HomieUpperTargets`,
+  source "random_joints") and the reward-triggered ramp-up term that widens them."""
+  upper = env_cfg.commands[UPPER_COMMAND]
+  fields = {f.name: getattr(upper, f.name) for f in dataclasses.fields(upper) if f.init}
+  env_cfg.commands[UPPER_COMMAND] = HomieUpperReferenceCommandCfg(
+    **{**fields, "source": "random_joints"}
+  )
+  env_cfg.curriculum[CURRICULUM_TERM] = CurriculumTermCfg(func=upper_ratio_curriculum)
+
+
+def configure_random_upper_env(env_cfg: ManagerBasedRlEnvCfg, stage: str, training: bool) -> None:
+  """The w/o AMASS-up ablation's env (both stages): in training, HOMIE's curriculum targets
+  instead of M_u ("randomly sampled upper-body joint targets as in HOMIE"); everything else is
+  CWI's (its actions, rewards and learner). Evaluation replays M_u as for every method."""
+  del stage
+  if training:
+    use_curriculum_targets(env_cfg)
+
+
 def configure_env(env_cfg: ManagerBasedRlEnvCfg, stage: str, training: bool) -> None:
   """HOMIE*'s env, in place: the PD upper body (always, so `cwi eval` drives the upper body the
   same way); for training also its targets and curriculum, forced squats, the squat reward and
@@ -279,12 +300,8 @@ def configure_env(env_cfg: ManagerBasedRlEnvCfg, stage: str, training: bool) -> 
   env_cfg.actions[UPPER_PD_ACTION] = CommandedJointTargetsCfg(robot=spec.name)
   if not training:
     return
-  fields = {f.name: getattr(upper, f.name) for f in dataclasses.fields(upper) if f.init}
-  env_cfg.commands[UPPER_COMMAND] = HomieUpperReferenceCommandCfg(
-    **{**fields, "source": "random_joints"}
-  )
+  use_curriculum_targets(env_cfg)
   env_cfg.commands[LOCO_COMMAND].forced_squat_share = FORCED_SQUAT_SHARE
-  env_cfg.curriculum[CURRICULUM_TERM] = CurriculumTermCfg(func=upper_ratio_curriculum)
   knees = tuple(j for j in spec.lower_joints if "knee" in j)
   env_cfg.rewards[KNEE_HEIGHT_TERM] = RewardTermCfg(
     func=knee_height_coupling,

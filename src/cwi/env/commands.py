@@ -638,9 +638,10 @@ class UpperReferenceCommandCfg(CommandTermCfg):
   reset: DataResetCfg | None = field(default_factory=DataResetCfg)
   """How episodes start from the data; None leaves the robot where the reset events put it."""
   source: Literal["m_u", "random_joints"] = "m_u"
-  """m_u: references from the library (CWI); random_joints: uniform joint targets re-drawn every
-  second and interpolated, with their FK as the rest of the reference (the w/o AMASS-up
-  ablation; M_u is still loaded, for its keypoint layout and the reset writer's clip index)."""
+  """m_u: references from the library (CWI); random_joints: joint targets re-drawn every second
+  and interpolated, with their FK as the rest of the reference (uniform here; HOMIE* and the w/o
+  AMASS-up ablation swap in HOMIE's curriculum targets, `cwi.baselines.homie`; M_u is still
+  loaded, for its keypoint layout and the reset writer's clip index)."""
   full_body: bool = False
   """Also load the clip's base state and lower joint angles (`ref["base_state"]`,
   `ref["lower_joint_pos"]`): HOVER*'s full-body reference; needs a format-2 M_u."""

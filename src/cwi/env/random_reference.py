@@ -1,8 +1,12 @@
-"""Upper-body references from random joint targets instead of M_u (the "w/o AMASS-up" ablation):
-targets drawn uniformly within the upper joints' soft limits every `resample_s`, linearly
-interpolated in between, as HOMIE trains its upper body. The rest of the reference (K_u link
-poses and keypoints, hand keypoints, all in the base frame) is the robot's own forward kinematics
-of the interpolated targets, so every reward and metric reads the same fields as with M_u.
+"""Upper-body references from random joint targets instead of M_u: a target per joint every
+`resample_s`, linearly interpolated in between, as HOMIE trains its upper body. The rest of the
+reference (K_u link poses and keypoints, hand keypoints, all in the base frame) is the robot's own
+forward kinematics of the interpolated targets, so every reward and metric reads the same fields
+as with M_u.
+
+`RandomUpperTargets._sample` draws uniformly within the soft limits. HOMIE* and the w/o AMASS-up
+ablation both train on `cwi.baselines.homie.HomieUpperTargets`, which overrides `_sample` with
+HOMIE's action-ratio curriculum (targets next to q0 first, widened as the tracking reward allows).
 """
 
 from __future__ import annotations
