@@ -145,6 +145,7 @@ def build(config: str, num_envs: int, num_steps: int, device: str, seed: int = 0
   from rsl_rl.storage import RolloutStorage
 
   from cwi.learning.bc import BcSchedule
+  from cwi.learning.config import active_reward_groups
   from cwi.learning.mc_ppo import MultiCriticPPO
   from cwi.learning.storage import GroupedRolloutStorage
 
@@ -154,7 +155,8 @@ def build(config: str, num_envs: int, num_steps: int, device: str, seed: int = 0
   stage = "student" if config == "student" else "teacher"
   obs = _obs(stage, num_envs, device, gen)
   stock = config == "rsl_rl"
-  groups = tuple(cfg["algorithm"]["reward_groups"])
+  # The value heads of the groups with rewards (no style head without AMP), as the build derives.
+  groups = active_reward_groups(cfg["algorithm"]["reward_groups"], cfg["algorithm"]["amp"]["mode"])
   heads = 1 if stock else len(groups)
   agents = None
   if config == "dual":

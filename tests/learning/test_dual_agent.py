@@ -104,6 +104,8 @@ def test_falcon_trains_evaluates_and_exports_on_oli(tmp_path, oli_dataset) -> No
   saved = torch.load(result.checkpoint, weights_only=False)
   assert any(k.startswith("mlp.parts.1.") for k in saved["actor_state_dict"])
   assert "amp_state_dict" not in saved
+  # Without AMP the lower agent has the loco head only: no style head fitted to a zero reward.
+  assert saved["cwi_value_heads"] == ["loco", "upper"]
   summary = json.loads((result.run_dir / "summary.json").read_text())
   assert summary["iterations"] == 2 and summary["options"]["method"] == "falcon"
 

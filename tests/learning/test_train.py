@@ -45,6 +45,12 @@ def test_student_iteration_from_the_teacher(tmp_path, oli_dataset, teacher_run, 
   result = run_training(options, log=lambda _: None)
   saved = torch.load(result.checkpoint, weights_only=False)
   assert saved["cwi_iteration"] == 1
+  # The style reward is the teacher's: its discriminators (normalisers included), frozen.
+  teacher = torch.load(teacher_run.checkpoint, weights_only=False)["amp_state_dict"]
+  for name, state in teacher["discriminators"].items():
+    student = saved["amp_state_dict"]["discriminators"][name]
+    assert state.keys() == student.keys()
+    assert all(torch.equal(state[k], student[k]) for k in state), name
   task = "Cwi-Student-Oli" if variant == "deploy" else "Cwi-Student-Oli-Joint"
   assert json.loads((result.run_dir / "summary.json").read_text())["task"] == task
 
@@ -110,5 +116,7 @@ def test_each_ablation_trains(tmp_path, oli_dataset, name, stage) -> None:
   assert summary["options"]["method"] == name and result.run_dir.name.endswith(name)
   assert summary["iterations"] == 2 and saved["cwi_iteration"] == 2
   heads = [v for k, v in saved["critic_state_dict"].items() if k.endswith("weight")][-1].shape[0]
-  assert heads == (1 if name == "no-mc" else 3)
+  # One value head per group that carries a reward: without AMP the style group has none.
+  expected = {"no-mc": ["sum"], "no-amp": ["loco", "upper"]}.get(name, ["loco", "upper", "style"])
+  assert heads == len(expected) and saved["cwi_value_heads"] == expected
   assert ("amp_state_dict" in saved) == (name != "no-amp")

@@ -5,7 +5,7 @@ libraries, and for distillation the frozen teacher from its checkpoint."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import torch
 from rsl_rl.env import VecEnv
@@ -14,6 +14,7 @@ from rsl_rl.utils import resolve_callable, resolve_obs_groups
 from tensordict import TensorDict
 
 from cwi.learning.bc import BcSchedule
+from cwi.learning.config import TeacherDiscriminators, active_reward_groups
 from cwi.learning.discriminator import AmpStyle
 from cwi.learning.mc_ppo import AMP_OBS, TEACHER_OBS_SET, MultiCriticPPO
 from cwi.learning.storage import GroupedRolloutStorage
@@ -28,6 +29,7 @@ CWI_FIELDS = (
   "bc",
   "rl_coef",
 )
+TEACHER_DISCRIMINATORS = get_args(TeacherDiscriminators)
 TEACHER_ACTOR_CFG = "cwi_actor_cfg"
 """Checkpoint `infos` key holding the actor's model cfg, so a student can rebuild its teacher."""
 
@@ -54,7 +56,8 @@ def build_multi_critic_ppo(
   distill = cwi.get("teacher_checkpoint") is not None
   sets = ["actor", "critic"] + ([TEACHER_OBS_SET] if distill else [])
   cfg["obs_groups"] = resolve_obs_groups(obs, cfg["obs_groups"], sets)
-  groups = tuple(cwi.get("reward_groups") or ())
+  amp_cfg = cwi.get("amp") or {}
+  groups = value_head_groups(cfg)
   heads = 1 if cwi.get("single_critic") else len(groups)
   actor = _model(obs, cfg, "actor", cfg["actor"], env.num_actions).to(device)
   critic = _model(obs, cfg, "critic", cfg["critic"], heads).to(device)
@@ -68,14 +71,20 @@ def build_multi_critic_ppo(
     device=device,
   )
   unwrapped = env.unwrapped
-  amp = _amp(cwi.get("amp") or {}, unwrapped, obs, device)
+  amp = _amp(amp_cfg, unwrapped, obs, device)
   teacher, bc = None, None
   if distill:
     teacher = load_teacher(cwi["teacher_checkpoint"], obs, cfg, env.num_actions, device)
     if cwi.get("bc") is None:
       raise ValueError("algorithm.teacher_checkpoint is set but algorithm.bc is None")
     bc = BcSchedule(**cwi["bc"])
-  amp_cfg = cwi.get("amp") or {}
+    start_from_teacher_discriminators(
+      amp,
+      cwi["teacher_checkpoint"],
+      str(amp_cfg.get("mode", "dual")),
+      str(amp_cfg.get("teacher_discriminators", "frozen")),
+      device,
+    )
   return algorithm_class(
     actor,
     critic,
@@ -91,7 +100,8 @@ def build_multi_critic_ppo(
     teacher=teacher,
     bc=bc,
     rl_coef=float(cwi.get("rl_coef", 1.0)),
-    reward_split=_reward_split(unwrapped, groups, device),
+    reward_split=_reward_split(unwrapped, device),
+    env_reward_groups=_env_reward_groups(unwrapped),
     device=device,
     multi_gpu_cfg=cfg.get("multi_gpu"),
     **alg_cfg,
@@ -112,7 +122,9 @@ def build_dual_agent_ppo(obs: TensorDict, env: VecEnv, cfg: dict, device: str) -
   num_lower = cfg["algorithm"].pop("num_lower_actions", None)
   if num_lower is None:
     num_lower = len(get_robot(env.unwrapped.cfg.commands[UPPER_COMMAND].robot).lower_joints)
-  groups = tuple(cfg["algorithm"].get("reward_groups") or REWARD_GROUPS)
+  cfg["algorithm"]["reward_groups"] = cfg["algorithm"].get("reward_groups") or REWARD_GROUPS
+  # The lower agent's heads are loco + style, or loco alone without AMP (FALCON* has none).
+  groups = value_head_groups(cfg)
   agents = agents_for(num_lower, env.num_actions, groups)
   split_model = f"{SplitMLPModel.__module__}:{SplitMLPModel.__name__}"
   for key, parts in (("actor", [a.actions for a in agents]), ("critic", [a.heads for a in agents])):
@@ -120,19 +132,79 @@ def build_dual_agent_ppo(obs: TensorDict, env: VecEnv, cfg: dict, device: str) -
   return build_multi_critic_ppo(obs, env, cfg, device, algorithm_class=DualAgentPPO, agents=agents)
 
 
-def _reward_split(env: Any, groups: tuple[str, ...], device: str):
-  """For envs that are not `CwiRlEnv` (mjlab's train builds a plain ManagerBasedRlEnv): split
-  its reward manager's last step into the groups; None when the env reports them itself."""
-  from cwi.env.grouped import CwiRlEnv, group_matrix, group_rewards_of
+def value_head_groups(cfg: dict) -> tuple[str, ...]:
+  """The groups of the learner's value heads for rsl_rl's dict cfg, derived from its
+  `reward_groups` and AMP mode (`active_reward_groups`) and written back into the cfg, so what
+  the run records is what was built."""
+  alg = cfg["algorithm"]
+  mode = str((alg.get("amp") or {}).get("mode", "dual"))
+  groups = active_reward_groups(tuple(alg.get("reward_groups") or ()), mode)
+  alg["reward_groups"] = groups
+  return groups
+
+
+def _is_split_by_us(env: Any) -> bool:
+  from cwi.env.grouped import CwiRlEnv
+
+  return not isinstance(env, CwiRlEnv) and hasattr(env, "reward_manager")
+
+
+def _env_reward_groups(env: Any) -> tuple[str, ...] | None:
+  """The names of the columns of the env's reward split: `CwiRlEnv`'s, or those `_reward_split`
+  makes for a plain mjlab env; None (the columns are the cfg's groups) for other envs."""
   from cwi.env.rewards import REWARD_GROUPS
 
-  if isinstance(env, CwiRlEnv) or not hasattr(env, "reward_manager"):
+  if _is_split_by_us(env):
+    return REWARD_GROUPS
+  names = getattr(env, "reward_group_names", None)
+  return tuple(names) if names is not None else None
+
+
+def _reward_split(env: Any, device: str):
+  """For envs that are not `CwiRlEnv` (mjlab's train builds a plain ManagerBasedRlEnv): split
+  its reward manager's last step into the groups; None when the env reports them itself."""
+  from cwi.env.grouped import group_matrix, group_rewards_of
+
+  if not _is_split_by_us(env):
     return None
-  if groups != REWARD_GROUPS:
-    raise ValueError(f"reward groups {groups} differ from the env's {REWARD_GROUPS}")
   manager = env.reward_manager
   matrix = group_matrix(manager.active_terms, device)
   return lambda: group_rewards_of(manager, matrix, env.step_dt)
+
+
+def teacher_amp_state(saved: dict, path: str | Path, student_mode: str) -> dict | None:
+  """The teacher checkpoint's `amp_state_dict` for a student in AMP mode `student_mode`; None
+  when both have no AMP. A different mode is refused: the student's style reward is the
+  teacher's (its critic's style head was fitted to it)."""
+  state = saved.get("amp_state_dict")
+  teacher_mode = state["mode"] if state is not None else "none"
+  if teacher_mode != student_mode:
+    raise ValueError(
+      f"teacher checkpoint {path}: trained with AMP mode '{teacher_mode}', the student's "
+      f"algorithm.amp.mode is '{student_mode}'; the student is trained on the teacher's rewards, "
+      "so train both stages with the same AMP mode (--amp or --method)"
+    )
+  return state
+
+
+def start_from_teacher_discriminators(
+  amp: AmpStyle | None, checkpoint: str | Path, mode: str, how: str, device: str
+) -> None:
+  """Load the teacher's discriminators (weights and input normalisers) into the student's `amp`,
+  then freeze them (`how` = "frozen") or leave them to be fine-tuned ("fine-tune"), with the
+  student's own fresh optimisers either way. Refuses a teacher of another AMP mode."""
+  if how not in TEACHER_DISCRIMINATORS:
+    raise ValueError(
+      f"algorithm.amp.teacher_discriminators is {how!r}, expected one of {TEACHER_DISCRIMINATORS}"
+    )
+  path = Path(checkpoint)
+  saved = torch.load(path, map_location=device, weights_only=False)
+  state = teacher_amp_state(saved, path, mode)
+  if amp is None or state is None:
+    return
+  amp.load_discriminators(state, source=str(path))
+  if how == "frozen":
+    amp.freeze()
 
 
 def without_unset_options(model_cfg: dict) -> dict:

@@ -13,6 +13,27 @@ from cwi.env.rewards import REWARD_GROUPS
 from cwi.learning.bc import BcSchedule
 
 AmpMode = Literal["dual", "single", "none"]
+TeacherDiscriminators = Literal["frozen", "fine-tune"]
+STYLE_GROUP = "style"
+"""The reward group the discriminators fill (the env leaves its column at zero)."""
+
+
+def active_reward_groups(groups: tuple[str, ...] | list[str], amp_mode: str) -> tuple[str, ...]:
+  """The groups of `groups` that carry a reward under `amp_mode`: the value heads a learner has.
+
+  The style group has a reward only from a discriminator, so it is dropped when AMP is off (a
+  head fitted to a zero reward would add its value error, normalised to unit variance, to the
+  advantage). With AMP on, a missing style group is an error: the discriminators' reward would
+  have nowhere to go. Idempotent, so `cwi train`'s cfg and the learner's build agree."""
+  groups = tuple(groups)
+  if amp_mode == "none":
+    return tuple(g for g in groups if g != STYLE_GROUP)
+  if STYLE_GROUP not in groups:
+    raise ValueError(
+      f"algorithm.reward_groups {list(groups)}: AMP mode '{amp_mode}' needs a '{STYLE_GROUP}' "
+      "group for the discriminators' reward (or set algorithm.amp.mode to 'none')"
+    )
+  return groups
 
 
 @dataclass
@@ -31,12 +52,18 @@ class AmpCfg:
   """Discriminator steps per PPO update."""
   batch_size: int = 4096
   """Expert and policy windows per discriminator step."""
+  teacher_discriminators: TeacherDiscriminators = "frozen"
+  """Student only: its discriminators start as the teacher's (weights and normalisers); frozen
+  keeps them so (the paper's L_RL "uses the teacher's reward"), fine-tune trains them on against
+  the student's own windows (docs/learning.md)."""
 
 
 @dataclass
 class CwiPpoAlgorithmCfg(RslRlPpoAlgorithmCfg):
   class_name: str = "cwi.learning.mc_ppo:MultiCriticPPO"
   reward_groups: tuple[str, ...] = REWARD_GROUPS
+  """The value heads' groups, in head order: the env's groups that carry rewards, i.e. without
+  style when AMP is off (`active_reward_groups`, applied by `cwi train` and by the build)."""
   advantage_weights: tuple[float, ...] | None = None
   """w_i of A = sum_i w_i A_i; None: all 1 (the paper gives no weights)."""
   single_critic: bool = False

@@ -250,6 +250,9 @@ class AmpStyle:
             [expert[k] for k in LIBRARIES], [float(pool_weights[k]) for k in LIBRARIES]
           )
         }
+    self.frozen = False
+    """Set by `freeze`: the discriminators score (and windows are recorded, for the log) but are
+    never trained, their normalisers included (a student on its teacher's style reward)."""
     self.discriminators: dict[str, Discriminator] = {}
     self.buffers: dict[str, ReplayBuffer] = {}
     self.optimizers: dict[str, torch.optim.Adam] = {}
@@ -339,6 +342,10 @@ class AmpStyle:
       buffer = self.buffers[name]
       if len(buffer) == 0:
         continue
+      if self.frozen:
+        with torch.no_grad():
+          log[f"{name}/style_reward"] = style_reward(disc(buffer.latest(batch_size))).mean().item()
+        continue
       optimizer = self.optimizers[name]
       disc.train()
       sums: dict[str, torch.Tensor] = {}
@@ -377,6 +384,32 @@ class AmpStyle:
     for name, disc in self.discriminators.items():
       disc.load_state_dict(state["discriminators"][name])
       self.optimizers[name].load_state_dict(state["optimizers"][name])
+
+  def load_discriminators(self, state: Mapping[str, Any], source: str = "state") -> None:
+    """Start from the discriminators (weights and input normalisers) of another run's
+    `state_dict()`, e.g. the teacher's; the optimisers stay this run's own. `source` names where
+    the state comes from in the errors."""
+    if state["mode"] != self.mode:
+      raise ValueError(f"{source}: discriminators of AMP mode {state['mode']!r}, not {self.mode!r}")
+    for name, disc in self.discriminators.items():
+      saved = state["discriminators"].get(name)
+      if saved is None:
+        names = list(state["discriminators"])
+        raise ValueError(f"{source}: no discriminator '{name}' (it has {names})")
+      try:
+        disc.load_state_dict(saved)
+      except RuntimeError as err:
+        raise ValueError(
+          f"{source}: discriminator '{name}' does not fit this one ({self.input_dim} inputs; "
+          f"algorithm.amp.hidden_dims must be the saved run's): {err}"
+        ) from err
+
+  def freeze(self) -> None:
+    """Stop training the discriminators (see `frozen`); their scores no longer change."""
+    self.frozen = True
+    for disc in self.discriminators.values():
+      disc.eval()
+      disc.requires_grad_(False)
 
   def _zero_velocity(self, zero_velocity: torch.Tensor, n: int) -> torch.Tensor:
     flags = zero_velocity.reshape(-1).to(self.device)

@@ -5,8 +5,9 @@
 Per env step the env reports the reward split over the groups (`extras["reward_groups"]`, loco /
 upper / style, already x step_dt); the style column is filled here from the active discriminator,
 as `style_weight x r_style x step_dt` (the env's dt convention, docs/env.md D7). One critic head
-per group, group-wise GAE with per-group time-out bootstrapping, per-group advantage normalisation
-in each mini-batch, A = sum_i w_i A_i in the clipped surrogate, one (clipped) value loss per head.
+per group that carries a reward (no style head without a discriminator), group-wise GAE with
+per-group time-out bootstrapping, per-group advantage normalisation in each mini-batch,
+A = sum_i w_i A_i in the clipped surrogate, one (clipped) value loss per head.
 `single_critic=True` sums the groups before GAE (the "w/o MC" ablation) with the same code.
 """
 
@@ -30,8 +31,11 @@ from cwi.learning.advantages import (
   normalize_per_group,
 )
 from cwi.learning.bc import BcSchedule, bc_loss
+from cwi.learning.config import STYLE_GROUP
 from cwi.learning.storage import GroupedRolloutStorage
 
+VALUE_HEADS_KEY = "cwi_value_heads"
+"""Checkpoint key: the groups of the critic's value heads, in order (["sum"] for one critic)."""
 AMP_OBS = "amp"
 AMP_COND_OBS = "amp_cond"
 TEACHER_OBS_SET = "teacher"
@@ -73,10 +77,21 @@ class MultiCriticPPO(PPO):
     bc: BcSchedule | None = None,
     rl_coef: float = 1.0,
     reward_split: Callable[[], torch.Tensor] | None = None,
+    env_reward_groups: tuple[str, ...] | None = None,
     **ppo_kwargs: Any,
   ) -> None:
     super().__init__(actor, critic, storage, **ppo_kwargs)
     self.reward_groups = tuple(reward_groups)
+    if (STYLE_GROUP in self.reward_groups) != (amp is not None):
+      raise ValueError(
+        f"reward_groups {list(self.reward_groups)} and amp={type(amp).__name__}: the "
+        f"'{STYLE_GROUP}' group has a reward (and a value head) exactly when there is a "
+        "discriminator (cwi.learning.config.active_reward_groups)"
+      )
+    columns = _env_columns(self.reward_groups, env_reward_groups)
+    self.env_columns = columns.to(self.device)
+    """Per value-head group, its column in the env's reward split."""
+    self._split_width = int(columns.max()) + 1 if len(columns) else 0
     self.single_critic = single_critic
     self.num_heads = 1 if single_critic else len(self.reward_groups)
     weights = advantage_weights or (1.0,) * self.num_heads
@@ -86,7 +101,9 @@ class MultiCriticPPO(PPO):
         f"({'one, single critic' if single_critic else self.reward_groups})"
       )
     self.advantage_weights = torch.tensor(weights, dtype=torch.float, device=self.device)
-    self.style_index = self.reward_groups.index("style") if "style" in self.reward_groups else None
+    self.style_index = (
+      self.reward_groups.index(STYLE_GROUP) if STYLE_GROUP in self.reward_groups else None
+    )
     self.style_weight = style_weight
     self.step_dt = step_dt
     self.amp = amp
@@ -144,15 +161,23 @@ class MultiCriticPPO(PPO):
   ) -> torch.Tensor:
     """(N, G) this step's rewards per group, the style column from the discriminators."""
     if "reward_groups" in extras:
-      groups = extras["reward_groups"].to(self.device).clone()
+      split = extras["reward_groups"].to(self.device)
     elif self.reward_split is not None:
       # A plain ManagerBasedRlEnv (mjlab's own train script): split its reward manager's step.
-      groups = self.reward_split().to(self.device)
+      split = self.reward_split().to(self.device)
     else:
       raise KeyError(
         "extras has no 'reward_groups': build the env as cwi.env.grouped.CwiRlEnv (multi-critic "
         "PPO needs the reward split over the groups)"
       )
+    if split.ndim != 2 or split.shape[1] < self._split_width:
+      raise ValueError(
+        f"the env's reward split {tuple(split.shape)} lacks the columns of the value heads "
+        f"{list(self.reward_groups)} (expected (N, {self._split_width}) or wider)"
+      )
+    # The heads' columns only (a copy: the env's buffer is left as it is); a group without a
+    # reward (style with AMP off) has no head and its zero column is dropped here.
+    groups = split.index_select(1, self.env_columns)
     if self.amp is None or self.style_index is None:
       return groups
     windows = obs[AMP_OBS].clone()
@@ -304,11 +329,14 @@ class MultiCriticPPO(PPO):
   def save(self) -> dict:
     saved = super().save()
     saved["cwi_iteration"] = self.iteration
+    saved[VALUE_HEADS_KEY] = list(self._head_names())
     if self.amp is not None:
       saved["amp_state_dict"] = self.amp.state_dict()
     return saved
 
   def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
+    if load_cfg is None or load_cfg.get("critic"):
+      self._check_value_heads(loaded_dict)
     out = super().load(loaded_dict, load_cfg, strict)
     if load_cfg is None or load_cfg.get("iteration", False):
       self.iteration = int(loaded_dict.get("cwi_iteration", 0))
@@ -317,6 +345,24 @@ class MultiCriticPPO(PPO):
       self.amp.load_state_dict(loaded_dict["amp_state_dict"])
     return out
 
+  def _check_value_heads(self, loaded_dict: dict) -> None:
+    """A checkpoint's critic must have this learner's value heads; checkpoints written before
+    the heads were recorded (`VALUE_HEADS_KEY`) are checked by the critic's output size."""
+    heads = list(self._head_names())
+    saved = loaded_dict.get(VALUE_HEADS_KEY)
+    if saved is None:
+      state = loaded_dict.get("critic_state_dict") or {}
+      own = self._raw_critic.state_dict()
+      if all(k in state and state[k].shape == v.shape for k, v in own.items()):
+        return
+      saved = "not recorded, of another size"
+    if saved != heads:
+      raise ValueError(
+        f"the checkpoint's critic has value heads {saved}, this learner {heads}: resume or "
+        "initialise with the checkpoint's method and AMP mode (a run without AMP from before the "
+        "style head was dropped has 3 heads: its checkpoints evaluate, but do not resume)"
+      )
+
   # Construction (rsl_rl's runner calls this with the env's first observations).
 
   @staticmethod
@@ -324,3 +370,25 @@ class MultiCriticPPO(PPO):
     from cwi.learning.build import build_multi_critic_ppo
 
     return build_multi_critic_ppo(obs, env, cfg, device)
+
+
+def _env_columns(groups: tuple[str, ...], env_groups: tuple[str, ...] | None) -> torch.Tensor:
+  """(heads,) the column of each value-head group in the env's reward split `env_groups` (None:
+  the split's columns are `groups` themselves). Every env group but style must have a head:
+  dropping a group that carries a reward would lose it silently."""
+  if env_groups is None:
+    return torch.arange(len(groups))
+  env_groups = tuple(env_groups)
+  missing = [g for g in groups if g not in env_groups]
+  if missing:
+    raise ValueError(
+      f"algorithm.reward_groups {list(groups)}: {missing} not among the env's reward groups "
+      f"{list(env_groups)}"
+    )
+  dropped = [g for g in env_groups if g not in groups and g != STYLE_GROUP]
+  if dropped:
+    raise ValueError(
+      f"algorithm.reward_groups {list(groups)}: the env's reward groups {dropped} carry rewards "
+      "but have no value head"
+    )
+  return torch.tensor([env_groups.index(g) for g in groups], dtype=torch.long)

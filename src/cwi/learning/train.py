@@ -31,7 +31,7 @@ from cwi.env.tasks import parse_task_id, task_id
 from cwi.files import write_json
 from cwi.learning.bc import BcSchedule
 from cwi.learning.build import TEACHER_ACTOR_CFG
-from cwi.learning.config import AmpMode
+from cwi.learning.config import AmpMode, TeacherDiscriminators, active_reward_groups
 
 Stage = Literal["teacher", "student"]
 StudentVariant = Literal["deploy", "joint"]
@@ -68,6 +68,9 @@ class TrainOptions:
   bc: BcSchedule | None = None
   """Student only: lambda(it) of the BC term; None keeps the task's (1.0 -> 0.1 over 1000 its)."""
   init_critic_from_teacher: bool = True
+  teacher_discriminators: TeacherDiscriminators = "frozen"
+  """Student with a teacher: its discriminators start as the teacher's; frozen (the teacher's
+  style reward, as the paper's L_RL) or fine-tune (trained on against the student's windows)."""
   num_steps_per_env: int = 24
   upper_reference: Literal["m_u", "random_joints"] = "m_u"
   """Training references of the upper body: M_u (CWI) or random joint targets (w/o AMASS-up)."""
@@ -134,6 +137,9 @@ def agent_cfg(options: TrainOptions) -> dict:
   cfg.num_steps_per_env = options.num_steps_per_env
   alg = cfg.algorithm
   alg.amp.mode = options.amp
+  alg.amp.teacher_discriminators = options.teacher_discriminators
+  # One value head per group that carries a reward (no style head without AMP), recorded here.
+  alg.reward_groups = active_reward_groups(alg.reward_groups, options.amp)
   alg.single_critic = options.single_critic
   if options.stage == "student":
     if options.distillation == "rl":
