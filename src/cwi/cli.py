@@ -489,14 +489,19 @@ class Export:
 class Sim2sim:
   """Run an exported policy in plain MuJoCo on the CPU (no mjlab or Warp in the loop): headless,
   in a window or to video, commands from a script file, the keyboard or the teleop server;
-  writes a JSON log. Exits 1 when the robot fell (unless --continue-after-fall)."""
+  writes a JSON log. Exits 1 when the robot fell (unless --continue-after-fall) or the
+  simulation diverged (a non-finite state or action)."""
 
   options: Annotated[Sim2simOptions, tyro.conf.OmitArgPrefixes]
 
   def run(self) -> int:
-    from cwi.deploy.sim2sim import run_sim2sim
+    from cwi.deploy.sim2sim import SimulationDiverged, run_sim2sim
 
-    summary = run_sim2sim(self.options)
+    try:
+      summary = run_sim2sim(self.options)
+    except SimulationDiverged as err:
+      print(f"error: {err}", file=sys.stderr)
+      return 1
     return 1 if summary["falls"] and not self.options.continue_after_fall else 0
 
 

@@ -21,16 +21,17 @@ import pytest
 import torch
 
 from cwi.deploy.commands import DeployCommand
-from cwi.deploy.observation import PROPRIO_NOISE, Fifo, Observation, SensorNoise
+from cwi.deploy.observation import Fifo, Observation, SensorNoise
+from cwi.deploy.scene import load_scene
 from cwi.deploy.sim2sim import (
-  ScriptSource,
   Sim2sim,
   Sim2simOptions,
+  SimulationDiverged,
   load_export,
-  load_scene,
-  make_renderer,
   run_sim2sim,
 )
+from cwi.deploy.sources import ScriptLimits, ScriptSource
+from cwi.deploy.video import make_renderer
 from tests.helpers import small_run
 
 OBS_ATOL = 1e-5
@@ -111,7 +112,7 @@ def test_observation_matches_training_step_by_step(student_export, student_env) 
     last_action = env.action_manager.action[0].numpy()
     mine = port(data, _env_command(env), last_action)
     theirs = obs["student"][0].numpy()
-    assert mine.shape == theirs.shape == (meta["observation"]["size"],)
+    assert mine.shape == theirs.shape == (meta.observation.size,)
     for name, value in port.split(mine).items():
       expected = port.split(theirs)[name]
       err = np.abs(value - expected).max()
@@ -133,11 +134,11 @@ def test_pd_and_physics_match_mjlab(student_export, student_env) -> None:
   env.reset(seed=1)
   _copy_state(env, data)
   mujoco.mj_forward(model, data)
-  q0 = np.array([j["q0"] for j in meta["joints"]])
-  scale = np.array([j["action_scale"] for j in meta["joints"]])
-  effort = np.array([j["effort_limit"] for j in meta["joints"]])
+  q0 = np.array([j.q0 for j in meta.joints])
+  scale = np.array([j.action_scale for j in meta.joints])
+  effort = np.array([j.effort_limit for j in meta.joints])
   ref = env.sim.mj_model
-  env_act = [ref.actuator(f"robot/{j['name']}").id for j in meta["joints"]]
+  env_act = [ref.actuator(f"robot/{j.name}").id for j in meta.joints]
   rng = np.random.default_rng(0)
   saturated = False
   for step in range(10):
@@ -146,7 +147,7 @@ def test_pd_and_physics_match_mjlab(student_export, student_env) -> None:
     env.step(torch.from_numpy(a[None]).float())
     assert int(env.episode_length_buf[0]) == step + 1, "the env reset; the comparison is over"
     data.ctrl[:] = q0 + scale * a
-    for _ in range(meta["decimation"]):
+    for _ in range(meta.decimation):
       mujoco.mj_step(model, data)
     mujoco.mj_forward(model, data)  # mjlab's step ends with forward(): forces at the new state.
     np.testing.assert_allclose(data.ctrl, env.sim.data.ctrl[0].numpy()[env_act], atol=1e-5)
@@ -190,10 +191,15 @@ def test_sim2sim_loop_follows_mjlab_closed_loop(student_export, student_env) -> 
   sim.close()
 
 
-def test_noise_widths_are_trainings() -> None:
+def test_noise_widths_travel_in_the_export(student_export) -> None:
+  """Training's sensor noise widths are written into policy.json and used from there."""
   from cwi.env.randomization import PROPRIO_NOISE as TRAINING
 
-  assert PROPRIO_NOISE == TRAINING
+  _, policy = load_export(student_export)
+  assert policy.sensor_noise == TRAINING
+  sim = Sim2sim(Sim2simOptions(export=str(student_export), noise="uniform"))
+  assert sim.observation.noise.widths == TRAINING
+  sim.close()
 
 
 # Commands.
@@ -259,7 +265,7 @@ def test_script_values_outside_the_policy_s_command_ranges_are_refused(tmp_path)
   ranges = {"lin_vel_x": [-0.5, 1.0], "lin_vel_y": [-0.3, 0.3]}
   message = "entry 1: field 'v_x' = 3.0 is outside the policy's command range [-0.5, 1.0]"
   with pytest.raises(ValueError, match=re.escape(message)):
-    ScriptSource(script, _nominal(), ranges)
+    ScriptSource(script, _nominal(), ScriptLimits(loco=ranges))
   assert ScriptSource(script, _nominal()).command(2.0).loco[0] == 3.0  # no ranges: as written
 
 
@@ -300,7 +306,7 @@ def test_observation_latency_and_noise(student_export) -> None:
   plain, late = Observation(meta, model), Observation(meta, model, latency_steps=2)
   frames, late_frames = [], []
   for k, data in enumerate(_states(model, 6)):
-    action = np.full(meta["num_actions"], float(k))
+    action = np.full(meta.num_actions, float(k))
     frames.append(plain.frame(data, command, action))
     late_frames.append(late.frame(data, command, action))
   for k in range(6):
@@ -310,14 +316,14 @@ def test_observation_latency_and_noise(student_export) -> None:
 
   def noisy(seed: int) -> list[np.ndarray]:
     obs = Observation(meta, model, noise=SensorNoise("uniform", 1.0), seed=seed)
-    return [obs(d, command, np.zeros(meta["num_actions"])) for d in _states(model, 3)]
+    return [obs(d, command, np.zeros(meta.num_actions)) for d in _states(model, 3)]
 
   clean = Observation(meta, model)(next(_states(model, 1)), command, np.zeros(31))
   a, b, c = noisy(0), noisy(0), noisy(1)
   np.testing.assert_array_equal(a[2], b[2])
   assert not np.array_equal(a[2], c[2])
   diff = plain.split(a[0] - clean)
-  assert 0 < np.abs(diff["joint_vel"]).max() <= PROPRIO_NOISE["joint_vel"] + 1e-6
+  assert 0 < np.abs(diff["joint_vel"]).max() <= meta.sensor_noise["joint_vel"] + 1e-6
   assert np.abs(diff["last_action"]).max() == 0 and np.abs(diff["loco_command"]).max() == 0
 
 
@@ -398,7 +404,7 @@ def test_user_mjcf_runs_with_trainings_actuators(student_export, tmp_path) -> No
   sim = Sim2sim(Sim2simOptions(export=str(student_export), mjcf=str(mjcf)))
   folder, meta = load_export(student_export)
   exported, _ = load_scene(folder, meta)
-  assert sim.model.nu == exported.nu == meta["num_actions"]
+  assert sim.model.nu == exported.nu == meta.num_actions
   np.testing.assert_array_equal(sim.model.actuator_gainprm, exported.actuator_gainprm)
   np.testing.assert_array_equal(sim.model.actuator_forcerange, exported.actuator_forcerange)
   assert sim.model.opt.iterations == exported.opt.iterations
@@ -467,6 +473,97 @@ def test_bad_export_is_named(student_export, tmp_path) -> None:
     load_export(old)
 
 
+def _edited_export(student_export: Path, tmp_path: Path, edit) -> Path:
+  folder = tmp_path / "edited"
+  shutil.copytree(student_export, folder)
+  meta = json.loads((folder / "policy.json").read_text())
+  edit(meta)
+  (folder / "policy.json").write_text(json.dumps(meta))
+  return folder
+
+
+@pytest.mark.parametrize(
+  "edit, message",
+  [
+    (lambda m: m["joints"][0].update(kp=float("nan")), "field 'joints[0].kp': expected a finite"),
+    (lambda m: m.update(decimation=0), "field 'decimation': expected an integer in [1, 1000]"),
+    (lambda m: m.update(joints=5), "field 'joints': expected a list"),
+    (lambda m: m.update(onnx="policy.onnx"), "field 'onnx': expected an object"),
+    (lambda m: m["joints"].pop(), "field 'num_actions' is 31 but 'joints' lists 30"),
+    (lambda m: m["observation"].update(size=3), "field 'observation.size' is 3"),
+    (lambda m: m["command_ranges"].pop("base_height"), "field 'command_ranges.base_height'"),
+    (lambda m: m["fall"].update(max_tilt_rad="steep"), "field 'fall.max_tilt_rad': expected"),
+    (lambda m: m["sensor_noise"].update(joint_vel=-1), "field 'sensor_noise.joint_vel'"),
+  ],
+)
+def test_policy_json_is_validated_before_anything_runs(student_export, tmp_path, edit, message):
+  """The issue's bad policy.json files: each is refused by the schema with the file and field
+  named, before a model is built (a NaN gain used to run and report "0 falls")."""
+  from cwi.cli import main
+
+  folder = _edited_export(student_export, tmp_path, edit)
+  with pytest.raises(ValueError, match=re.escape(message)) as err:
+    Sim2sim(Sim2simOptions(export=str(folder)))
+  assert str(folder / "policy.json") in str(err.value)
+  assert main(["sim2sim", "--export", str(folder), "--duration-s", "0.1"]) == 2
+
+
+def test_truncated_onnx_is_named(student_export, tmp_path, capsys) -> None:
+  from cwi.cli import main
+
+  folder = _edited_export(student_export, tmp_path, lambda m: None)
+  onnx = folder / "policy.onnx"
+  onnx.write_bytes(onnx.read_bytes()[:1000])
+  with pytest.raises(ValueError, match=re.escape(f"{onnx}: onnxruntime cannot run it")):
+    Sim2sim(Sim2simOptions(export=str(folder)))
+  assert main(["sim2sim", "--export", str(folder), "--duration-s", "0.1"]) == 2
+  assert "Traceback" not in capsys.readouterr().err
+
+
+def test_a_diverged_simulation_fails(student_export, tmp_path, capsys) -> None:
+  """A non-finite state is a failure (exit 1), not a run with "0 falls": MuJoCo resets a blown-up
+  state to qpos0 and warns, and that reset is caught too."""
+  from cwi.cli import main
+
+  sim = Sim2sim(Sim2simOptions(export=str(student_export)))
+  sim.step()
+  sim.data.qvel[:] = np.nan
+  with pytest.raises(SimulationDiverged, match="non-finite"):
+    sim.step()
+  sim.close()
+  # End to end: gains that make the physics explode.
+  stiff = _edited_export(
+    student_export,
+    tmp_path,
+    lambda m: [j.update(kp=1e6, kd=0.0, armature=0.0) for j in m["joints"]],
+  )
+  log_file = tmp_path / "diverged.json"
+  args = ["sim2sim", "--export", str(stiff), "--duration-s", "2", "--log-file", str(log_file)]
+  assert main([*args, "--continue-after-fall"]) == 1
+  err = capsys.readouterr().err
+  assert "diverged" in err and "Traceback" not in err
+  assert json.loads(log_file.read_text())["summary"]["diverged"]
+
+
+def test_script_neck_and_hands_are_checked_against_their_ranges(student_export, tmp_path):
+  _, policy = load_export(student_export)
+  limits = ScriptLimits.of(policy)
+  (lo, hi), _ = limits.neck
+  script = tmp_path / "neck.yaml"
+  script.write_text(f"- {{t: 0, neck: [{hi + 0.5}, 0.0]}}\n")
+  with pytest.raises(ValueError, match=re.escape("entry 0: field 'neck'[0] =")):
+    ScriptSource(script, _nominal(), limits)
+  far = [5.0] * 18
+  script.write_text(f"- {{t: 0, hands: {far}}}\n")
+  with pytest.raises(ValueError, match=r"field 'hands': a left-hand keypoint is .* beyond"):
+    ScriptSource(script, _nominal(), limits)
+  sim = Sim2sim(Sim2simOptions(export=str(student_export)))
+  nominal = sim.nominal
+  sim.close()
+  script.write_text(f"- {{t: 0, neck: [{lo}, 0.0], hands: nominal}}\n")
+  ScriptSource(script, nominal, limits)  # In range: accepted.
+
+
 def test_mjcf_without_a_joint_is_named(student_export, tmp_path) -> None:
   source = (Path(__file__).parents[2] / "src/cwi/robots/oli/oli.xml").read_text()
   mjcf = tmp_path / "robot.xml"
@@ -506,7 +603,7 @@ def test_the_teleop_page_drives_the_simulated_robot(student_export, tmp_path) ->
   if not CHROMIUM.exists():
     pytest.skip(f"needs Chromium at {CHROMIUM}")
   sim = Sim2sim(Sim2simOptions(export=str(student_export), commands="teleop", teleop_port=0))
-  terms = {t["name"]: t for t in sim.meta["observation"]["terms"]}
+  terms = {t.name: t for t in sim.policy.observation.terms}
   inputs = []
   build = sim.observation
 
@@ -534,6 +631,6 @@ def test_the_teleop_page_drives_the_simulated_robot(student_export, tmp_path) ->
   assert followed and followed[-1][0].loco[0] > 0.5, "the page's v_x ramp never reached the sim"
   loco, hands = terms["loco_command"], terms["hand_keypoints"]
   for command, obs in followed:
-    np.testing.assert_allclose(obs[loco["offset"] : loco["offset"] + 4], command.loco, atol=1e-6)
-    got = obs[hands["offset"] : hands["offset"] + 18]
+    np.testing.assert_allclose(obs[loco.offset : loco.offset + 4], command.loco, atol=1e-6)
+    got = obs[hands.offset : hands.offset + 18]
     np.testing.assert_allclose(got, command.hand_keypoints, atol=1e-6)

@@ -23,10 +23,18 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from cwi.files import write_file_atomic, write_json
+from cwi.deploy.policy_file import (
+  FallLimits,
+  HandFrame,
+  ObservationLayout,
+  ObservationTerm,
+  OnnxFile,
+  PolicyFile,
+  PolicyJoint,
+  SceneFile,
+)
+from cwi.files import write_file_atomic
 
-EXPORT_FORMAT = "cwi.policy_export"
-EXPORT_VERSION = 1
 ONNX_TOLERANCE = 1e-5
 
 
@@ -98,17 +106,24 @@ def export_policy(options: ExportOptions, log: Callable[[str], None] = print) ->
   max_error = check_onnx(onnx_bytes, actor, layout["size"])
   out = Path(options.out) if options.out else checkpoint.parent
   onnx_path, meta_path = out / f"{options.name}.onnx", out / f"{options.name}.json"
-  meta = metadata(robot, task, layout, step_dt, checkpoint, max_error)
-  meta["onnx"] = {"file": onnx_path.name, "input": "obs", "output": "actions"}
   scene_dir = f"{options.name}_scene"
-  meta["scene"] = {"mjcf": f"{scene_dir}/scene.xml", "entity_prefix": "robot/"}
+  policy = policy_file(
+    robot,
+    task,
+    layout,
+    step_dt,
+    checkpoint,
+    max_error,
+    OnnxFile(onnx_path.name),
+    SceneFile(f"{scene_dir}/scene.xml"),
+  )
   write_file_atomic(onnx_path, onnx_bytes)
   write_scene(scene, out / scene_dir, robot_asset_dirs(robot))
-  write_json(meta_path, meta)
-  log(f"exported {task} ({layout['size']} inputs -> {meta['num_actions']} actions)")
-  log(f"  {onnx_path}\n  {meta_path}\n  {out / meta['scene']['mjcf']}")
+  policy.write(meta_path)
+  log(f"exported {task} ({layout['size']} inputs -> {policy.num_actions} actions)")
+  log(f"  {onnx_path}\n  {meta_path}\n  {out / scene_dir / 'scene.xml'}")
   log(f"  onnxruntime vs torch: max |diff| {max_error:.2e}")
-  return meta
+  return policy.to_json()
 
 
 def observation_layout(env, group: str) -> dict:
@@ -238,56 +253,68 @@ def check_onnx(onnx_bytes: bytes, actor, obs_size: int, samples: int = 16) -> fl
   return worst
 
 
-def metadata(
-  robot: str, task: str, layout: dict, step_dt: float, checkpoint: Path, max_error: float
-) -> dict:
+def policy_file(
+  robot: str,
+  task: str,
+  layout: dict,
+  step_dt: float,
+  checkpoint: Path,
+  max_error: float,
+  onnx: OnnxFile,
+  scene: SceneFile,
+) -> PolicyFile:
+  """The export's policy.json: the robot's joints, ranges and hand frames, training's fall limits
+  and sensor noise, the observation layout, and the checkpoint's provenance."""
   from cwi.deploy.teleop.mapping import teleop_geometry
   from cwi.env.cfg import FALL_HEIGHT_MARGIN_M, FALL_ORIENTATION_RAD
+  from cwi.env.randomization import PROPRIO_NOISE
   from cwi.evaluation.protocol import provenance
   from cwi.robots import get_robot
 
   spec = get_robot(robot)
-  joints = [
-    {
-      "name": j.name,
-      "group": j.group,
-      "kp": j.stiffness,
-      "kd": j.damping,
-      "q0": j.nominal,
-      "action_scale": j.action_scale,
-      "lower": j.lower,
-      "upper": j.upper,
-      "effort_limit": j.effort_limit,
-      "velocity_limit": j.velocity_limit,
-      "armature": j.armature,
-    }
-    for j in spec.joints
-  ]
-  return {
-    "format": EXPORT_FORMAT,
-    "version": EXPORT_VERSION,
-    "robot": robot,
-    "task": task,
-    "observation": layout,
-    "num_actions": len(joints),
-    "action": "joint position targets q* = q0 + action_scale * a, in `joints` order",
-    "joints": joints,
-    "control_period_s": step_dt,
-    "physics_dt_s": spec.physics_dt,
-    "decimation": spec.decimation,
-    "command_ranges": spec.command_ranges.as_dict(),
-    "base_body": spec.base_body,
-    "initial_base_height_m": spec.standing_base_height,
-    "fall": {
-      # Training's fall termination (cwi.env.cfg), which sim2sim stops on.
-      "min_base_height_m": spec.feasible_base_height[0] - FALL_HEIGHT_MARGIN_M,
-      "max_tilt_rad": FALL_ORIENTATION_RAD,
-    },
-    "hand_frames": [
-      {"side": f.side, "site": f.site, "body": f.body, "keypoint_offsets": f.keypoint_offsets}
+  policy = PolicyFile(
+    robot=robot,
+    task=task,
+    observation=ObservationLayout(
+      group=layout["group"],
+      size=layout["size"],
+      terms=tuple(ObservationTerm(**t) for t in layout["terms"]),
+    ),
+    joints=tuple(
+      PolicyJoint(
+        name=j.name,
+        group=j.group,
+        kp=j.stiffness,
+        kd=j.damping,
+        q0=j.nominal,
+        action_scale=j.action_scale,
+        lower=j.lower,
+        upper=j.upper,
+        effort_limit=j.effort_limit,
+        velocity_limit=j.velocity_limit,
+        armature=j.armature,
+      )
+      for j in spec.joints
+    ),
+    physics_dt_s=spec.physics_dt,
+    decimation=spec.decimation,
+    command_ranges={k: tuple(v) for k, v in spec.command_ranges.as_dict().items()},
+    onnx=onnx,
+    # Training's fall termination (cwi.env.cfg), which sim2sim stops on.
+    fall=FallLimits(spec.feasible_base_height[0] - FALL_HEIGHT_MARGIN_M, FALL_ORIENTATION_RAD),
+    base_body=spec.base_body,
+    initial_base_height_m=spec.standing_base_height,
+    hand_frames=tuple(
+      HandFrame(f.side, f.site, f.body, tuple(tuple(p) for p in f.keypoint_offsets))
       for f in spec.hand_frames
-    ],
-    "teleop": teleop_geometry(spec),
-    "checkpoint": provenance(checkpoint),
-    "onnx_check_max_abs_error": max_error,
-  }
+    ),
+    sensor_noise=dict(PROPRIO_NOISE),
+    scene=scene,
+    teleop=teleop_geometry(spec),
+    checkpoint=provenance(checkpoint),
+    onnx_check_max_abs_error=max_error,
+  )
+  if not math.isclose(policy.control_period_s, step_dt, rel_tol=1e-6):
+    raise ValueError(f"{task}: env step {step_dt} s != physics_dt x decimation of {robot}")
+  # What is written is what a deploy program reads back: validated by the same schema.
+  return PolicyFile.from_json(policy.to_json(), source=f"{task} export")

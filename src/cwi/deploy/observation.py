@@ -23,23 +23,14 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 import mujoco
 import numpy as np
 
 from cwi.deploy.commands import HAND_KEYPOINTS_SIZE, DeployCommand
+from cwi.deploy.policy_file import SENSOR_TERMS, V1_SENSOR_NOISE, ObservationTerm, PolicyFile
 
-SENSOR_TERMS: tuple[str, ...] = ("base_ang_vel", "projected_gravity", "joint_pos", "joint_vel")
-"""The terms read from sensors: they get noise and observation latency."""
-PROPRIO_NOISE: dict[str, float] = {
-  "base_ang_vel": 0.2,
-  "projected_gravity": 0.05,
-  "joint_pos": 0.01,
-  "joint_vel": 1.5,
-}
-"""Half-width of training's uniform noise per sensor term (`cwi.env.randomization.PROPRIO_NOISE`,
-copied so a deploy program does not import mjlab; a test keeps the two equal)."""
 COMMAND_TERMS: tuple[str, ...] = ("hand_keypoints", "loco_command", "head_command")
 SUPPORTED_TERMS: tuple[str, ...] = (*SENSOR_TERMS, "last_action", *COMMAND_TERMS)
 DEFAULT_GYRO_SENSOR = "robot/imu_ang_vel"
@@ -47,34 +38,16 @@ DEFAULT_GYRO_SENSOR = "robot/imu_ang_vel"
 NoiseKind = Literal["off", "uniform", "gaussian"]
 
 
-@dataclass(frozen=True)
-class TermLayout:
-  name: str
-  offset: int
-  size: int
-  history: int
-  frame_size: int
-
-
-def term_layouts(meta: Mapping[str, Any]) -> list[TermLayout]:
-  """The observation terms of a `policy.json`, checked: consecutive, sizes adding up."""
-  layout = meta["observation"]
-  terms, offset = [], 0
-  for i, t in enumerate(layout["terms"]):
-    sizes = (int(t[k]) for k in ("offset", "size", "history", "frame_size"))
-    term = TermLayout(t["name"], *sizes)
-    if term.offset != offset or term.frame_size * term.history != term.size:
-      raise ValueError(f"observation.terms[{i}] ('{term.name}'): inconsistent offset/size")
+def term_layouts(policy: PolicyFile) -> tuple[ObservationTerm, ...]:
+  """The observation terms of a policy (consecutive, sizes adding up: `PolicyFile` checked it),
+  refused when one cannot be computed on a deployed robot."""
+  for i, term in enumerate(policy.observation.terms):
     if term.name not in SUPPORTED_TERMS:
       raise ValueError(
         f"observation.terms[{i}]: term '{term.name}' is not available on a deployed robot "
         f"(supported: {', '.join(SUPPORTED_TERMS)}); export a student policy"
       )
-    terms.append(term)
-    offset += term.size
-  if offset != int(layout["size"]):
-    raise ValueError(f"observation.size {layout['size']} != sum of the term sizes {offset}")
-  return terms
+  return policy.observation.terms
 
 
 class Fifo:
@@ -108,9 +81,9 @@ class RobotIndex:
   """Where a model keeps what the student reads, by the names of a `policy.json`; the robot's
   names may carry mjlab's entity prefix ("robot/", the exported scene) or not (a user's MJCF)."""
 
-  def __init__(self, model: mujoco.MjModel, meta: Mapping[str, Any], source: str = "") -> None:
+  def __init__(self, model: mujoco.MjModel, policy: PolicyFile, source: str = "") -> None:
     where = f"{source}: " if source else ""
-    names = [j["name"] for j in meta["joints"]]
+    names = [j.name for j in policy.joints]
     self.prefix = next(
       (p for p in ("", "robot/") if _id(model, mujoco.mjtObj.mjOBJ_JOINT, p + names[0]) >= 0), ""
     )
@@ -123,8 +96,8 @@ class RobotIndex:
     self.joint_ids = np.array(jids)
     self.qpos_adr = model.jnt_qposadr[self.joint_ids]
     self.dof_adr = model.jnt_dofadr[self.joint_ids]
-    self.q0 = np.array([j["q0"] for j in meta["joints"]], dtype=np.float64)
-    base = meta.get("base_body", "base_link")
+    self.q0 = np.array([j.q0 for j in policy.joints], dtype=np.float64)
+    base = policy.base_body
     self.base_body = _id(model, mujoco.mjtObj.mjOBJ_BODY, self.prefix + base)
     if self.base_body < 0:
       raise ValueError(f"{where}the model has no base body '{base}' (policy.json base_body)")
@@ -133,7 +106,8 @@ class RobotIndex:
       raise ValueError(f"{where}base body '{base}' has no free joint (a floating base)")
     self.base_qpos_adr = int(model.jnt_qposadr[free[0]])
     self.base_dof_adr = int(model.jnt_dofadr[free[0]])
-    sensor = _gyro_sensor(meta)
+    gyro = policy.observation.term("base_ang_vel")
+    sensor = (gyro.sensor if gyro else None) or DEFAULT_GYRO_SENSOR
     sid = _id(model, mujoco.mjtObj.mjOBJ_SENSOR, sensor)
     if sid < 0:  # The name without mjlab's prefix, as in the robot's own MJCF.
       sid = _id(model, mujoco.mjtObj.mjOBJ_SENSOR, self.prefix + sensor.removeprefix("robot/"))
@@ -141,12 +115,12 @@ class RobotIndex:
       raise ValueError(f"{where}the model has no gyro sensor '{sensor}' (base_ang_vel)")
     self.gyro_adr = int(model.sensor_adr[sid])
     self.hand_sites, offsets = [], []
-    for f in meta.get("hand_frames", []):
-      site = _id(model, mujoco.mjtObj.mjOBJ_SITE, self.prefix + f["site"])
+    for f in policy.hand_frames:
+      site = _id(model, mujoco.mjtObj.mjOBJ_SITE, self.prefix + f.site)
       if site < 0:
-        raise ValueError(f"{where}the model has no hand site '{f['site']}' (hand_frames)")
+        raise ValueError(f"{where}the model has no hand site '{f.site}' (hand_frames)")
       self.hand_sites.append(site)
-      offsets.append(f["keypoint_offsets"])
+      offsets.append(f.keypoint_offsets)
     self.hand_offsets = np.asarray(offsets, dtype=np.float64).reshape(-1, 3, 3)
 
   def base_rot(self, data: mujoco.MjData) -> np.ndarray:
@@ -167,13 +141,6 @@ def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
   return mujoco.mj_name2id(model, kind, name)
 
 
-def _gyro_sensor(meta: Mapping[str, Any]) -> str:
-  for t in meta["observation"]["terms"]:
-    if t["name"] == "base_ang_vel":
-      return t.get("sensor", DEFAULT_GYRO_SENSOR)
-  return DEFAULT_GYRO_SENSOR
-
-
 def sensor_frame(index: RobotIndex, data: mujoco.MjData) -> dict[str, np.ndarray]:
   """The sensor terms of one frame, as training computes them."""
   return {
@@ -186,11 +153,13 @@ def sensor_frame(index: RobotIndex, data: mujoco.MjData) -> dict[str, np.ndarray
 
 @dataclass
 class SensorNoise:
-  """Additive noise on the sensor terms: training's uniform half-widths times `scale`; Gaussian
-  noise takes them as its standard deviation."""
+  """Additive noise on the sensor terms: training's uniform half-widths (`widths`, the policy's
+  `sensor_noise`) times `scale`; Gaussian noise takes them as its standard deviation."""
 
   kind: NoiseKind = "off"
   scale: float = 1.0
+  widths: Mapping[str, float] | None = None
+  """Half-width per sensor term; None: the policy's (`Observation` fills them in)."""
 
   def __post_init__(self) -> None:
     if self.kind not in ("off", "uniform", "gaussian"):
@@ -201,7 +170,7 @@ class SensorNoise:
   def apply(self, frame: dict[str, np.ndarray], rng: np.random.Generator) -> None:
     if self.kind == "off" or self.scale == 0:
       return
-    for name, width in PROPRIO_NOISE.items():
+    for name, width in (self.widths or V1_SENSOR_NOISE).items():
       x = frame[name]
       w = width * self.scale
       if self.kind == "uniform":
@@ -215,7 +184,7 @@ class Observation:
 
   def __init__(
     self,
-    meta: Mapping[str, Any],
+    policy: PolicyFile,
     model: mujoco.MjModel,
     *,
     latency_steps: int = 0,
@@ -223,11 +192,12 @@ class Observation:
     seed: int = 0,
     source: str = "",
   ) -> None:
-    self.terms = term_layouts(meta)
-    self.size = int(meta["observation"]["size"])
-    self.index = RobotIndex(model, meta, source)
+    self.terms = term_layouts(policy)
+    self.size = policy.observation.size
+    self.index = RobotIndex(model, policy, source)
     self.num_actions = len(self.index.q0)
-    self.noise = noise or SensorNoise()
+    noise = noise or SensorNoise()
+    self.noise = SensorNoise(noise.kind, noise.scale, noise.widths or policy.sensor_noise)
     self.rng = np.random.default_rng(seed)
     self.delay = Fifo(latency_steps)
     self._history: dict[str, deque] = {t.name: deque(maxlen=t.history) for t in self.terms}
