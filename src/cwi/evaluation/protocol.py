@@ -5,6 +5,9 @@ split (`eval`, 15 % of the clips), one locomotion goal per episode drawn uniform
 command box (with the task's share of zero-velocity goals), no domain randomisation, fixed seeds.
 The policy acts with its mean action. Every step of every running episode is recorded and scored
 by `cwi.evaluation.metrics`; the JSON carries the protocol and the checkpoint's provenance.
+
+Every metric comes with a 95 % confidence interval (`metrics_ci95`): a percentile bootstrap over
+episodes, seeded with the protocol's seed (`metrics.bootstrap_intervals`).
 """
 
 from __future__ import annotations
@@ -19,21 +22,51 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cwi.evaluation import metrics
 from cwi.files import write_json
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+"""2: d_dtw scores each episode against the clip kind of the goal it started with (version 1
+read the goal kind after the rollout, when fallen and timed-out envs had drawn new goals)."""
+
+CPU_EPISODES = 64
+GPU_EPISODES = 4096
+"""The default episode counts (`EvalProtocol.episodes`); their resolution is stated there."""
+CI_LEVEL = 0.95
+"""The confidence level of `metrics_ci95`."""
+STATISTICS_KEYS = frozenset({"bootstrap"})
+"""Protocol keys that set how intervals are computed, not what is measured: results that differ
+only there are comparable (`cwi compare`)."""
 
 
 @dataclass
 class EvalProtocol:
-  """What every method of a study is evaluated with (`cwi compare` evaluates runs with one)."""
+  """What every method of a study is evaluated with (`cwi compare` evaluates runs with one).
 
-  episodes: int = 64
+  Resolution of the episode count: SR is a binomial proportion, so its 95 % interval is about
+  +-1.96 sqrt(p (1 - p) / n). The CPU default n = 64 gives SR to +-12.2 % at p = 0.5 and +-7.4 %
+  at p = 0.9 (enough to tell a broken policy from a working one); the GPU default n = 4096 gives
+  +-1.5 % at p = 0.5, +-0.9 % at p = 0.9 and +-0.3 % at p = 0.99, which resolves the paper's
+  error-metric gaps between methods. The paper's SR gaps (< 0.1 %) need both intervals within
+  +-0.05 %: n = 1.96^2 p (1 - p) / 0.0005^2, about 152 000 episodes at p = 0.99 (15 000 at
+  p = 0.999): beyond one rollout here (one env per episode) and out of reach on a CPU.
+  """
+
+  episodes: int | None = None
+  """Episodes, one env each; default 64 on the CPU, 4096 on a GPU (`--device cuda:0`)."""
   episode_s: float = 10.0
   seed: int = 0
   dataset: str = ""
   """The dataset whose held-out M_u split is replayed; "" = the synthetic one."""
   device: str = "cpu"
+  ci_resamples: int = metrics.DEFAULT_BOOTSTRAP_RESAMPLES
+  """Bootstrap resamples of the episodes for the 95 % intervals (seeded with `seed`)."""
+
+  def num_episodes(self) -> int:
+    """`episodes`, or the device's default when it is None."""
+    if self.episodes is not None:
+      return self.episodes
+    return CPU_EPISODES if self.device == "cpu" else GPU_EPISODES
 
 
 @dataclass(kw_only=True)
@@ -75,15 +108,17 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
   from cwi.env.grouped import CwiRlEnv
   from cwi.env.randomization import RandomizationCfg
   from cwi.env.tasks import parse_task_id
-  from cwi.evaluation import metrics
   from cwi.learning.build import load_actor
   from cwi.variants import configure_env, stage_of_variant
 
   checkpoint = Path(options.checkpoint)
   if not checkpoint.is_file():
     raise FileNotFoundError(f"checkpoint {checkpoint} does not exist")
-  if options.episodes < 1 or options.episode_s <= 0:
+  episodes = options.num_episodes()
+  if episodes < 1 or options.episode_s <= 0:
     raise ValueError("--episodes must be at least 1 and --episode-s positive")
+  if options.ci_resamples < 1:
+    raise ValueError(f"--ci-resamples must be at least 1, got {options.ci_resamples}")
   task = options.task or task_of_checkpoint(checkpoint)
   robot, variant = parse_task_id(task)
   torch.manual_seed(options.seed)
@@ -91,7 +126,7 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
     robot,
     variant,
     options.dataset,
-    options.episodes,
+    episodes,
     randomization=RandomizationCfg(enabled=False),
   )
   cfg.seed = options.seed
@@ -113,21 +148,26 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
       fallback_cfg=asdict(load_rl_cfg(task).actor),
     )
     steps = round(options.episode_s / base.step_dt)
-    log(f"[eval] {task}: {options.episodes} episodes x {options.episode_s} s on {options.device}")
+    log(f"[eval] {task}: {episodes} episodes x {options.episode_s} s on {options.device}")
     record = rollout(env, policy, steps)
-    zero_velocity = base.command_manager.get_term(LOCO_COMMAND).zero_velocity.cpu().numpy()
     dataset = base.command_manager.get_term(UPPER_COMMAND).dataset
   finally:
     env.close()
   clips = reference_clips(library_paths(dataset))
-  scores = metrics.summarize(**record, dt=base.step_dt)
-  scores["d_dtw"] = dtw_by_kind(record, zero_velocity, clips)
+  measured = {k: v for k, v in record.items() if k != "zero_velocity"}  # what the metrics read
+  scores = metrics.summarize(**measured, dt=base.step_dt)
+  dtw = dtw_by_kind(record, clips)
+  scored = dtw[np.isfinite(dtw)]
+  scores["d_dtw"] = float(scored.mean()) if scored.size else None
+  statistics = metrics.episode_statistics(**measured, dt=base.step_dt, per_episode={"d_dtw": dtw})
+  intervals = metrics.bootstrap_intervals(statistics, options.ci_resamples, CI_LEVEL, options.seed)
   result = {
     "task": task,
     "metrics": scores,
+    "metrics_ci95": {name: intervals.get(name) for name in scores},
     "protocol": {
       "version": PROTOCOL_VERSION,
-      "episodes": options.episodes,
+      "episodes": episodes,
       "episode_s": options.episode_s,
       "seed": options.seed,
       "upper_reference_split": "eval",
@@ -135,6 +175,12 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
       "randomization": False,
       "policy": "mean action",
       "dataset": str(dataset),
+      "bootstrap": {
+        "method": "percentile bootstrap over episodes (metrics.bootstrap_intervals)",
+        "level": CI_LEVEL,
+        "resamples": options.ci_resamples,
+        "seed": options.seed,
+      },
     },
     "checkpoint": provenance(checkpoint),
   }
@@ -154,6 +200,7 @@ def rollout(env, policy, steps: int) -> dict[str, np.ndarray]:
   base = env.unwrapped
   robot = base.scene["robot"]
   upper = base.command_manager.get_term(UPPER_COMMAND)
+  loco = base.command_manager.get_term(LOCO_COMMAND)
   spec_ids = _ids(base)
   alive = torch.ones(base.num_envs, dtype=torch.bool, device=base.device)
   rows: dict[str, list[torch.Tensor]] = {}
@@ -172,6 +219,9 @@ def rollout(env, policy, steps: int) -> dict[str, np.ndarray]:
       )
       goal = base.command_manager.get_command(LOCO_COMMAND)
       put("alive", alive.clone())
+      # The goal kind of this step's episode, read now: an env that ends is reset inside
+      # env.step and draws its next goal there.
+      put("zero_velocity", loco.zero_velocity)
       put("body_pos", pos)
       put("ref_body_pos", upper.ref["body_pos"])
       put("body_rot", rot)
@@ -195,6 +245,7 @@ def rollout(env, policy, steps: int) -> dict[str, np.ndarray]:
   record = {k: torch.stack(v).numpy() for k, v in rows.items()}
   record["alive"] = record["alive"].astype(bool)
   record["fell"] = record["fell"].astype(bool)
+  record["zero_velocity"] = record["zero_velocity"].astype(bool)
   record["episode_id"] = np.broadcast_to(np.arange(base.num_envs), record["alive"].shape).copy()
   return record
 
@@ -225,27 +276,24 @@ def reference_clips(libraries: dict[str, Path]) -> dict[str, list[np.ndarray]]:
   return out
 
 
-def dtw_by_kind(
-  record: dict[str, np.ndarray], zero_velocity: np.ndarray, clips: dict[str, list[np.ndarray]]
-) -> float | None:
-  """d_dtw over all episodes: walking episodes against the walk clips, zero-velocity (height)
-  episodes against the squat clips; the mean of the two weighted by their episode counts."""
-  from cwi.evaluation import metrics
-
-  total, weight = 0.0, 0
-  for kind, mask in (("walk", ~zero_velocity), ("squat", zero_velocity)):
-    if not mask.any() or not clips.get(kind):
+def dtw_by_kind(record: dict[str, np.ndarray], clips: dict[str, list[np.ndarray]]) -> np.ndarray:
+  """(n,) each episode's d_dtw (order of `metrics.episode_index`; NaN when not scored): an
+  episode started with a walking goal against the walk clips, one started with a zero-velocity
+  (height) goal against the squat clips. The kind is the recorded `zero_velocity` (T, E) at the
+  episode's first step, so a goal drawn later (by an env that ended and restarted) is not its."""
+  alive, ids = record["alive"], record["episode_id"]
+  index, n = metrics.episode_index(alive, ids)
+  squat = metrics.episode_start_values(record["zero_velocity"], alive, ids).astype(bool)
+  out = np.full(n, np.nan)
+  for kind, episodes in (("walk", ~squat), ("squat", squat)):
+    if not episodes.any() or not clips.get(kind):
       continue
-    value = metrics.lower_body_dtw(
-      record["lower_joint_pos"][:, mask],
-      record["alive"][:, mask],
-      record["episode_id"][:, mask],
-      clips[kind],
+    steps = (index >= 0) & episodes[np.maximum(index, 0)]  # every step of those episodes
+    # Numbered in the same (env, id) order on the subset, so the values map back in order.
+    out[episodes] = metrics.lower_body_dtw_per_episode(
+      record["lower_joint_pos"], steps, ids, clips[kind]
     )
-    if value is not None and np.isfinite(value):
-      total += value * int(mask.sum())
-      weight += int(mask.sum())
-  return total / weight if weight else None
+  return out
 
 
 def provenance(checkpoint: Path) -> dict:
@@ -274,10 +322,24 @@ METRIC_UNITS = {
 }
 
 
+def format_interval(interval: object) -> str:
+  """`[lo, hi]` of a `metrics_ci95` entry, or "n/a" (none, or an older JSON without them)."""
+  if not isinstance(interval, list | tuple) or len(interval) != 2:
+    return "n/a"
+  if not all(isinstance(v, int | float) and np.isfinite(v) for v in interval):
+    return "n/a"
+  return f"[{interval[0]:.4g}, {interval[1]:.4g}]"
+
+
 def format_table(result: dict) -> str:
-  lines = [f"{result['task']}  ({result['checkpoint']['path']})", f"{'metric':<12} {'value':>10}"]
+  intervals = result.get("metrics_ci95") or {}
+  episodes = result.get("protocol", {}).get("episodes", "?")
+  lines = [
+    f"{result['task']}  ({result['checkpoint']['path']})",
+    f"{'metric':<12} {'value':>10}  {'95 % CI (bootstrap, ' + str(episodes) + ' episodes)':<36}",
+  ]
   for name, unit in METRIC_UNITS.items():
     value = result["metrics"].get(name)
     text = "n/a" if value is None else f"{value:10.4g}"
-    lines.append(f"{name:<12} {text:>10} {unit}")
+    lines.append(f"{name:<12} {text:>10}  {format_interval(intervals.get(name)):<36} {unit}")
   return "\n".join(lines)
