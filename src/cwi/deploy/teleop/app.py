@@ -93,8 +93,11 @@ def run_teleop(options: TeleopOptions, log: Callable[[str], None] = print) -> No
   source = open_source(options)
   url = getattr(source, "url", None)
   if url:
-    note = "   (token masked: use the --token you gave)" if options.token else ""
-    log(f"teleop page: {url}{note}   (test input: add test=1 to the query)")
+    if options.token:
+      note = "(the token masked: put in the --token you gave; test input: add &test=1)"
+    else:
+      note = "(test input: append ?test=1)"
+    log(f"teleop page: {url}   {note}")
     if getattr(source, "warning", ""):
       log(source.warning)
     log(f"Quest on USB: adb reverse tcp:{options.port} tcp:{options.port}, then open the page")
