@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import glob
 import json
 import os
+import signal
+import stat
 import sys
+import threading
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -15,12 +21,17 @@ from cwi.files import write_json
 from cwi.motion.load import MOTION_SUFFIXES
 
 SUMMARY_FILE = "summary.json"
+STALE_SUMMARY_S = 60.0
+"""A temporary summary file older than this was left by a killed run."""
 
 
 @dataclass(frozen=True)
 class Job:
   source: Path
   output: Path
+  error: str = ""
+  """Why the source cannot be read at all (a symlink loop, a missing path, ...): the job is then
+  reported as failed without starting any work."""
 
 
 @dataclass
@@ -45,27 +56,92 @@ def parse_shard(text: str) -> tuple[int, int]:
   return index, count
 
 
+def check_out_dir(out_dir: Path) -> None:
+  """Refuse an `--out` that cannot become a folder of outputs, before any clip is solved."""
+  if out_dir.is_symlink() and not out_dir.exists():
+    raise ValueError(f"--out {out_dir}: a broken symbolic link, expected a folder")
+  probe = out_dir
+  while not probe.exists() and probe.parent != probe:
+    probe = probe.parent
+  if not probe.is_dir():
+    where = "exists" if probe == out_dir else f"is inside {probe}, which exists"
+    raise ValueError(f"--out {out_dir}: {where} and is not a folder; expected a folder")
+  if not os.access(probe, os.W_OK | os.X_OK):
+    raise ValueError(f"--out {out_dir}: {probe} is not writable")
+
+
+def _reason(err: OSError | RuntimeError) -> str:
+  if isinstance(err, OSError) and err.errno == errno.ELOOP:
+    return "a symbolic link loop"
+  if isinstance(err, FileNotFoundError):
+    return "no such file or folder"
+  return getattr(err, "strerror", None) or str(err)
+
+
+def _walk(root: Path) -> Iterator[tuple[Path, str]]:
+  """(motion file, '') under `root`, following symbolic links to folders once each (a link back
+  up the tree is not walked again); (folder, reason) for a folder that cannot be listed."""
+  unreadable: list[tuple[Path, str]] = []
+  seen: set[str] = set()
+
+  def failed(err: OSError) -> None:
+    unreadable.append((Path(err.filename), f"cannot list the folder ({_reason(err)})"))
+
+  for folder, subfolders, files in os.walk(root, onerror=failed, followlinks=True):
+    real = os.path.realpath(folder)
+    if real in seen:
+      subfolders.clear()
+      continue
+    seen.add(real)
+    subfolders.sort()
+    for name in sorted(files):
+      path = Path(folder, name)
+      if path.suffix.lower() in MOTION_SUFFIXES and name != SUMMARY_FILE and name[0] != ".":
+        yield path, ""
+  yield from unreadable
+
+
+def _identity(path: Path) -> tuple[tuple[int, int] | str, str]:
+  """The file's identity (device, inode: the same for every path to it, links included) and ''
+  or, for a path that is no readable file, the absolute path and the reason."""
+  try:
+    info = path.stat()
+  except (OSError, RuntimeError) as err:
+    return os.path.abspath(path), _reason(err)
+  if not stat.S_ISREG(info.st_mode):
+    return os.path.abspath(path), "not a regular file"
+  return (info.st_dev, info.st_ino), ""
+
+
 def find_jobs(inputs: Iterable[str | Path], out_dir: Path) -> list[Job]:
   """Motion files under `inputs` (files or folders, walked), each with its output path.
 
-  An input folder's files keep their relative paths under `out_dir`; a file given directly lands
-  in `out_dir` by name. Sorted, so shards and reruns see the same order.
+  `out_dir` is checked first. An input folder's files keep their relative paths under `out_dir`;
+  a file given directly lands in `out_dir` by name. A file reached by several paths (links, the
+  same folder given twice) is one job, under the first path. A path that cannot be read (missing,
+  a symbolic link loop) is a job that fails, so the rest of the batch still runs. Sorted, so
+  shards and reruns see the same order.
   """
-  jobs: dict[Path, Job] = {}
+  check_out_dir(out_dir)
+  jobs: dict[tuple[int, int] | str, Job] = {}
+  outputs: dict[Path, Path] = {}
   for item in inputs:
     root = Path(item)
     if root.is_dir():
-      files = sorted(p for p in root.rglob("*") if p.suffix.lower() in MOTION_SUFFIXES)
-      for f in files:
-        if f.name == SUMMARY_FILE or f.name.startswith("."):
-          continue
-        jobs[f.resolve()] = Job(f, out_dir / f.relative_to(root).with_suffix(".npz"))
-    elif root.exists():
-      jobs[root.resolve()] = Job(root, out_dir / root.with_suffix(".npz").name)
+      found = [(f, e, out_dir / f.relative_to(root).with_suffix(".npz")) for f, e in _walk(root)]
     else:
-      raise FileNotFoundError(f"{root}: no such file or folder")
+      found = [(root, "", out_dir / root.with_suffix(".npz").name)]
+    for source, error, output in found:
+      key, reason = _identity(source)
+      if key in jobs:
+        continue
+      error = error or reason
+      if not error and output in outputs:
+        error = f"its output {output} is also the output of {outputs[output]}; rename one"
+      outputs.setdefault(output, source)
+      jobs[key] = Job(source, output, f"{source}: {error}" if error else "")
   for job in jobs.values():
-    if job.output.resolve() == job.source.resolve():
+    if not job.error and job.output.resolve() == job.source.resolve():
       raise ValueError(f"{job.source}: the output would overwrite the input; choose another --out")
   return sorted(jobs.values(), key=lambda j: str(j.source))
 
@@ -87,13 +163,57 @@ def valid_output_quality(job: Job, robot: str) -> dict[str, float] | None:
   return arrays["quality"]
 
 
+def remove_stale_temp_files(jobs: Iterable[Job]) -> list[Path]:
+  """Delete the temporary files a killed run left next to these jobs' outputs (a death between
+  write and rename); each job belongs to one shard, so no live run is writing them."""
+  removed = []
+  for job in jobs:
+    pattern = f".{glob.escape(job.output.name)}.*.tmp"
+    for stale in job.output.parent.glob(pattern) if job.output.parent.is_dir() else ():
+      stale.unlink(missing_ok=True)
+      removed.append(stale)
+  return removed
+
+
 # Worker side: one pipeline per process, built on first use.
 _PIPELINE: Any = None
 _OPTIONS: dict[str, Any] = {}
+_PR_SET_PDEATHSIG = 1
+PARENT_POLL_S = 0.5
+"""How often a worker checks that its parent is alive (where the kernel cannot tell it)."""
+
+
+def die_with_parent(parent_pid: int) -> None:
+  """End this process when `parent_pid` ends: a killed `cwi retarget` must not leave workers
+  solving for nobody. Linux delivers SIGKILL on the parent's death (prctl); elsewhere, and for a
+  parent gone before that call, a daemon thread polls the parent id."""
+  if sys.platform.startswith("linux"):
+    import ctypes
+    import ctypes.util
+
+    try:
+      libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+      libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+      pass  # The polling thread below still ends the worker.
+  if os.getppid() != parent_pid:
+    os._exit(1)
+
+  def watch() -> None:
+    while os.getppid() == parent_pid:
+      time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+  threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def _init_worker(options: dict[str, Any]) -> None:
   global _PIPELINE, _OPTIONS
+  if "parent_pid" in options:
+    die_with_parent(options["parent_pid"])
+    # Ctrl-C reaches every process of the terminal's group: the parent stops the workers, and
+    # workers that also took it would each print a traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
   import torch
 
   torch.set_num_threads(1)
@@ -125,6 +245,10 @@ def _run_job(job: Job) -> JobResult:
     )
 
 
+EXIT_INTERRUPTED = 130
+"""Exit status after Ctrl-C (128 + SIGINT), as shells report it."""
+
+
 def run_batch(
   jobs: list[Job],
   robot: str,
@@ -134,9 +258,17 @@ def run_batch(
   body_models: str | None = None,
   progress: bool = True,
 ) -> Iterator[JobResult]:
-  """Run jobs (skipping valid outputs), yielding results as they finish."""
+  """Run jobs (skipping valid outputs), yielding results as they finish.
+
+  Ctrl-C stops the workers, prints one line and exits with status 130 (`SystemExit`): finished
+  clips are kept, so a rerun resumes.
+  """
+  remove_stale_temp_files(j for j in jobs if not j.error)
   todo = []
   for job in jobs:
+    if job.error:
+      yield JobResult(str(job.source), str(job.output), "failed", error=job.error)
+      continue
     existing = valid_output_quality(job, robot)
     if existing is not None:
       yield JobResult(str(job.source), str(job.output), "skipped", quality=existing)
@@ -146,23 +278,34 @@ def run_batch(
   from tqdm import tqdm
 
   bar = tqdm(total=len(todo), unit="clip", disable=not progress, file=sys.stderr)
-  if workers <= 1 or len(todo) <= 1:
-    _init_worker(options)
-    for job in todo:
-      result = _run_job(job)
-      bar.update()
-      yield result
-  else:
-    import multiprocessing as mp
-
-    # One BLAS/OpenMP thread per process: the cores go to processes, not to tiny matrix products.
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-      os.environ.setdefault(var, "1")
-    context = mp.get_context("spawn")
-    with context.Pool(min(workers, len(todo)), _init_worker, (options,)) as pool:
-      for result in pool.imap_unordered(_run_job, todo):
+  try:
+    if workers <= 1 or len(todo) <= 1:
+      _init_worker(options)
+      for job in todo:
+        result = _run_job(job)
         bar.update()
         yield result
+    else:
+      import multiprocessing as mp
+
+      # One BLAS/OpenMP thread per process: the cores go to processes, not to tiny matrix products.
+      for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+      context = mp.get_context("spawn")
+      options["parent_pid"] = os.getpid()
+      # Leaving the block terminates the pool, on Ctrl-C too.
+      with context.Pool(min(workers, len(todo)), _init_worker, (options,)) as pool:
+        for result in pool.imap_unordered(_run_job, todo):
+          bar.update()
+          yield result
+  except KeyboardInterrupt:
+    bar.close()
+    print(
+      f"interrupted: {bar.n} of {len(todo)} clips done this run, workers stopped; run the same "
+      f"command again to resume",
+      file=sys.stderr,
+    )
+    raise SystemExit(EXIT_INTERRUPTED) from None
   bar.close()
 
 
@@ -231,6 +374,11 @@ def format_summary(results: list[JobResult], max_rows: int = MAX_SUMMARY_ROWS) -
 def write_summary(out_dir: Path, results: list[JobResult], extra: dict[str, Any]) -> Path:
   """summary.json in `out_dir`, written atomically (merged with earlier runs' entries)."""
   path = out_dir / SUMMARY_FILE
+  # A summary is written in milliseconds: an older temporary one is left by a killed run.
+  for stale in out_dir.glob(f".{SUMMARY_FILE}.*.tmp") if out_dir.is_dir() else ():
+    with contextlib.suppress(OSError):
+      if time.time() - stale.stat().st_mtime > STALE_SUMMARY_S:
+        stale.unlink()
   entries: dict[str, Any] = {}
   if path.exists():
     try:

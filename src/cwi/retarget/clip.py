@@ -91,8 +91,12 @@ class RobotClip:
 
   def save(self, path: str | Path) -> Path:
     """Write atomically (a temporary file renamed over `path` when complete)."""
+    arrays = self.arrays()
+    for key, array in arrays.items():
+      if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
+        raise MotionFormatError(f"{path}: {key}: NaN or infinite values; the clip is not written")
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **self.arrays())
+    np.savez_compressed(buffer, **arrays)
     return write_file_atomic(path, buffer.getvalue())
 
 

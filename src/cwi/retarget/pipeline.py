@@ -51,6 +51,13 @@ class RetargetPipeline:
     body_pos, body_rot = self.points.forward(
       solution.root_pos, solution.root_rot, solution.joint_pos
     )
+    solved = {"joint_pos": solution.joint_pos, "body_pos_w": body_pos, "body_rot_w": body_rot}
+    for label, array in solved.items():
+      if not np.all(np.isfinite(array)):
+        raise MotionFormatError(
+          f"{where}: retargeting gave NaN or infinite {label}; expected finite values (are the "
+          f"input's positions sound?)"
+        )
     quality = self.quality(targets, solution.root_pos, solution.root_rot, solution.joint_pos)
     quality.update(
       source_frames=int(motion.num_frames),
