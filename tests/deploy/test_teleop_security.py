@@ -192,3 +192,26 @@ def test_the_options_reach_the_server(config, tmp_path, cert):
   source = open_source(TeleopOptions(**network, **tls))
   assert source.url.startswith("https://")
   source.close()
+
+
+def test_sim2sim_passes_the_options_on(tmp_path, cert):
+  from cwi.deploy.commands import DeployCommand
+  from cwi.deploy.sim2sim import Sim2simOptions
+  from cwi.deploy.sources import make_source
+
+  policy = tmp_path / "policy.json"  # the teleop reads only its teleop fields
+  policy.write_text(json.dumps(synthetic_metadata()))
+  nominal = DeployCommand(loco=[0.0, 0.0, 0.0, 0.8], head=[0.0, 0.0], hand_keypoints=[0.0] * 18)
+  network = {"export": str(tmp_path), "commands": "teleop", "teleop_port": 0}
+  network |= {"teleop_host": "0.0.0.0", "teleop_token": TOKEN}
+
+  def source(**extra):  # the script limits (the PolicyFile) are not read for teleop
+    return make_source(Sim2simOptions(**network, **extra), policy, None, nominal)
+
+  with pytest.raises(ValueError, match="needs TLS"):
+    source()
+  with pytest.warns(UserWarning, match="in clear"):
+    source(teleop_insecure_no_tls=True).close()
+  server = source(teleop_certfile=str(cert[0]), teleop_keyfile=str(cert[1]))
+  assert server.url.startswith("https://") and TOKEN not in server.url
+  server.close()

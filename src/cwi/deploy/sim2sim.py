@@ -90,11 +90,14 @@ class Sim2simOptions:
   quiet: bool = False
   """No status lines (the summary is still printed)."""
   teleop_host: str = "127.0.0.1"
-  """`--commands teleop`: the headset server's bind address (not loopback needs a token)."""
+  """`--commands teleop`: the headset server's bind address (not loopback needs a token and
+  TLS: --teleop-certfile/--teleop-keyfile)."""
   teleop_port: int = 8765
   teleop_token: str | None = None
   teleop_certfile: str | None = None
   teleop_keyfile: str | None = None
+  teleop_insecure_no_tls: bool = False
+  """Off loopback without TLS: the token and the stream cross the network in clear."""
 
 
 # The export folder.

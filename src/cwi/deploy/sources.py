@@ -260,6 +260,7 @@ def make_source(
       token=options.teleop_token,
       certfile=options.teleop_certfile,
       keyfile=options.teleop_keyfile,
+      insecure_no_tls=options.teleop_insecure_no_tls,
     )
     return open_source(teleop)
   return ScriptSource(spec, nominal, ScriptLimits.of(policy))
