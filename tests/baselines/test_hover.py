@@ -12,6 +12,7 @@ import torch
 import yaml
 
 from cwi.baselines import hover
+from cwi.datasets.lower import KINDS
 from cwi.env.cfg import STUDENT_HISTORY, make_env_cfg
 from cwi.env.commands import GOAL_FIELDS, LOCO_COMMAND, UPPER_COMMAND
 from cwi.env.grouped import term_groups
@@ -47,26 +48,76 @@ def student_env(oli_dataset):
   env.close()
 
 
-def test_teacher_tracks_the_clip_whole_body(student_env) -> None:
+def test_teacher_tracks_the_clip_whole_body_in_its_clip_episodes(student_env) -> None:
   env = student_env
   upper = env.command_manager.get_term(UPPER_COMMAND)
+  loco = env.command_manager.get_term(LOCO_COMMAND)
+  follows = loco.follows_reference
   height, vx, vy, yaw = upper.ref["base_state"].unbind(-1)
   box = torch.tensor([getattr(SPEC.command_ranges, f) for f in GOAL_FIELDS])
   want = torch.stack([vx, vy, yaw, height], -1).clamp(box[:, 0], box[:, 1])
-  assert torch.equal(env.command_manager.get_command(LOCO_COMMAND), want)
-  # The teacher's (and critic's) last input is the clip's leg reference; nothing else changed.
+  goal = env.command_manager.get_command(LOCO_COMMAND)
+  assert torch.equal(goal[follows], want[follows])
+  # The other episodes' goals are box goals (the evaluation's distribution), not the clip's.
+  assert bool(((goal >= box[:, 0]) & (goal <= box[:, 1])).all())
+  # The teacher's (and critic's) last inputs: the clip's leg reference where the episode tracks
+  # the clip (zeros elsewhere), then that flag; nothing else changed.
   teacher_terms = env.observation_manager.active_terms["teacher"]
-  assert teacher_terms[-1] == hover.LOWER_REFERENCE_TERM
-  assert env.observation_manager.group_obs_term_dim["teacher"][-1] == (N_LOWER,)
-  assert torch.equal(env.last_obs["teacher"][:, -N_LOWER:], upper.ref["lower_joint_pos"])
+  assert teacher_terms[-2:] == [hover.LOWER_REFERENCE_TERM, hover.REFERENCE_GOAL_TERM]
+  assert env.observation_manager.group_obs_term_dim["teacher"][-2:] == [(N_LOWER,), (1,)]
+  obs = env.last_obs["teacher"]
+  legs = upper.ref["lower_joint_pos"] * follows[:, None]
+  assert torch.equal(obs[:, -N_LOWER - 1 : -1], legs)
+  assert torch.equal(obs[:, -1], follows.float())
   plain = make_env_cfg("oli", "teacher", num_envs=1).observations["teacher"].terms
-  assert teacher_terms == [*plain, hover.LOWER_REFERENCE_TERM]
-  # Leg tracking: the upper DoF term's form and weight, in the loco group.
+  assert teacher_terms == [*plain, hover.LOWER_REFERENCE_TERM, hover.REFERENCE_GOAL_TERM]
+  # Leg tracking: the upper DoF term's form and weight, in the loco group, in clip episodes.
   term = env.reward_manager.get_term_cfg(hover.LOWER_DOF_TERM)
   assert term.weight == 2.0 and term_groups([hover.LOWER_DOF_TERM]) == {"lower_dof_pos": "loco"}
   q = env.scene["robot"].data.joint_pos[:, term.params["asset_cfg"].joint_ids]
   err = ((q - upper.ref["lower_joint_pos"]) ** 2).sum(-1)
-  assert torch.allclose(hover.lower_dof_pos_term(env, term.params["asset_cfg"]), torch.exp(-err))
+  got = hover.lower_dof_pos_term(env, term.params["asset_cfg"])
+  assert torch.allclose(got, torch.exp(-err) * follows)
+
+
+def test_training_mixes_clip_episodes_starting_from_the_clip_and_box_goal_episodes(
+  student_env,
+) -> None:
+  """HOVER* trains on both goal distributions: clip episodes (goal and start state from the
+  clip's own lower body) and box goals as evaluated (start from M_l, as every method)."""
+  env = student_env
+  cfg = env.cfg.commands[LOCO_COMMAND]
+  assert (cfg.source, cfg.reference_share) == ("mixed", hover.REFERENCE_SHARE)
+  upper = env.command_manager.get_term(UPPER_COMMAND)
+  loco = env.command_manager.get_term(LOCO_COMMAND)
+  mask = env.command_manager.get_term(MASK_COMMAND)
+  robot = env.scene["robot"]
+  data = robot.data
+  legs = [robot.joint_names.index(j) for j in SPEC.lower_joints]
+  lower_joint_bits = mask.layout.slices()["lower", "joints"]
+  noise = upper.cfg.reset.joint_pos_noise_rad + 1e-5
+  seen = set()
+  torch.manual_seed(3)
+  for _ in range(5):
+    env.reset()
+    writer = upper.writer
+    for e in range(env.num_envs):
+      clip = bool(loco.follows_reference[e])
+      seen.add(clip)
+      assert bool(writer.from_clip[e]) == clip and bool(writer.has_history[e]) != clip
+      base_z = data.root_link_pos_w[e, 2] - env.scene.env_origins[e, 2]
+      if clip:
+        want_legs = upper.ref["lower_joint_pos"][e]
+        want_height = upper.ref["base_state"][e, 0]
+      else:
+        lib = writer.libraries[KINDS[int(writer.start_kind[e])]]
+        want_legs = lib.fields["joint_pos"][writer.start_frame[e]]
+        want_height = lib.fields["base_height"][writer.start_frame[e]]
+        # No clip to show the legs: the student's lower joint references stay masked.
+        assert mask.mask[e, lower_joint_bits].abs().sum() == 0
+      assert (data.joint_pos[e, legs] - want_legs).abs().max() <= noise
+      assert torch.isclose(base_z, want_height, atol=1e-5)
+  assert seen == {True, False}
 
 
 def test_student_sees_25_frames_and_the_masked_command(student_env) -> None:
@@ -121,7 +172,7 @@ def test_evaluation_uses_the_shared_goals_and_the_deployable_mask(oli_dataset) -
   assert "upper_joint_reference" not in joint.observations["student_joint"].terms
   teacher = _cfg(oli_dataset, "teacher", "teacher", training=True)
   assert MASK_COMMAND not in teacher.commands
-  assert teacher.commands[LOCO_COMMAND].source == "reference"
+  assert teacher.commands[LOCO_COMMAND].source == "mixed"
 
 
 def test_default_tasks_keep_their_layout(oli_dataset) -> None:
@@ -207,3 +258,23 @@ def test_hover_trains_evaluates_and_exports(tmp_path, oli_dataset) -> None:
   terms = {t["name"]: t for t in meta["observation"]["terms"]}
   assert terms["joint_pos"]["history"] == hover.HOVER_HISTORY
   assert {hover.MASKED_COMMAND_TERM, hover.MASK_TERM} <= set(terms)
+
+
+def test_box_goal_masks_hide_the_legs_and_show_the_root() -> None:
+  from cwi.env.masks import MaskLayout, draw_masks
+
+  layout = MaskLayout.for_robot("oli")
+  where = layout.slices()
+  legs = torch.tensor([True, False] * 200)
+  gen = torch.Generator().manual_seed(0)
+  # element_prob 1: a mode's bits are all on exactly when the mode is on.
+  mask = draw_masks(len(legs), layout, element_prob=1.0, generator=gen, lower_joints=legs)
+  box, clip = mask[~legs], mask[legs]
+  assert box[:, where["lower", "joints"]].sum() == 0
+  assert bool((box[:, where["lower", "root"]] == 1).all())
+  # Clip episodes keep HOVER's three lower mode patterns.
+  patterns = {
+    tuple(r)
+    for r in clip[:, [where["lower", "root"].start, where["lower", "joints"].start]].tolist()
+  }
+  assert patterns == {(1.0, 0.0), (0.0, 1.0), (1.0, 1.0)}

@@ -7,13 +7,22 @@ and lower body, with action-MSE as the distillation objective." Observations, re
 weights, PD gains are CWI's; what HOVER* changes (`configure_env`, `configure_agent`):
 
 Teacher (and the teacher / critic groups of the student's env, so the teacher checkpoint runs
-there). The M_u clips are full-body retargeted clips, and the teacher tracks all of it: its
-locomotion goal g_l is the clip's own base motion at the current frame (`base_state`: v_x, v_y,
-yaw rate, height, clamped to the command box; `LocomotionCommandCfg.source="reference"`) instead
-of a uniform draw; its observation also gets the lower joint reference (`lower_joint_pos`, a
-format-2 M_u feature), and a leg tracking reward `lower_dof_pos` of the same form and weight as
-the upper DoF term (exp(-|q_l - q_l^ref|^2 / sigma_q^2), weight 2.0, in the loco group). Episodes
-start as in CWI (legs from M_l, arms from the M_u frame): ours, HOVER starts from the clip.
+there). The M_u clips are full-body retargeted clips, and in a clip episode the teacher tracks
+all of it: its locomotion goal g_l is the clip's own base motion at the current frame
+(`base_state`: v_x, v_y, yaw rate, height, clamped to the command box), the episode starts from
+the clip's lower body (legs, base height and velocity, upright base: `cwi.env.resets`), its
+observation gets the lower joint reference (`lower_joint_pos`, a format-2 M_u feature) and a leg
+tracking reward `lower_dof_pos` of the same form and weight as the upper DoF term
+(exp(-|q_l - q_l^ref|^2 / sigma_q^2), weight 2.0, in the loco group) applies.
+
+Goal mix (ours, for a fair comparison): HOVER* is evaluated, like every method, on goals uniform
+in the command box, which MoCap base motion covers only in part. So both stages train on both:
+per episode, with probability `REFERENCE_SHARE` a clip episode as above, otherwise a box goal as
+CWI's (start from M_l, no leg reference: the leg inputs are zeros, the leg reward is off, the
+student's lower joint mode is masked; `LocomotionCommandCfg.source="mixed"`). The teacher and
+critic see which kind the episode is (`reference_goal`, one bit). `REFERENCE_SHARE = 1` is the
+paper's setting, where HOVER* meets the box goals only in evaluation ("base commands beyond its
+training distribution").
 
 Student. Proprioception with a 25-frame history (CWI's student: 10) and HOVER's masked command:
 [hand keypoints (18), upper joint reference (17), g_l (4), lower joint reference (12)] times the
@@ -26,8 +35,8 @@ it starts (and stays) at `DAGGER_ACTION_STD` (ours: HOVER's student acts on its 
 Both stages: one critic on the summed rewards and no AMP (HOVER has neither). The student's
 critic gets no gradient (rl_coef 0); it is started from the teacher's as in CWI's runs.
 
-Evaluation (`training=False`): the shared protocol's uniform goals (not the clip's: this is where
-"base commands beyond its training distribution" come in) and the deployable mask (both hands'
+Evaluation (`training=False`): the shared protocol's uniform goals (which the box-goal half of
+its training episodes covers) and the deployable mask (both hands'
 keypoints and g_l on, joint references off; the upper joint references on for the student-joint
 variant), so HOVER* is scored on the inputs every other student gets.
 """
@@ -43,7 +52,12 @@ from mjlab.managers.scene_entity_config import SceneEntityCfg
 
 from cwi.env import rewards as cwi_rewards
 from cwi.env.cfg import proprio_terms
-from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND, UpperReferenceCommand
+from cwi.env.commands import (
+  LOCO_COMMAND,
+  UPPER_COMMAND,
+  LocomotionCommand,
+  UpperReferenceCommand,
+)
 from cwi.env.masks import MASK_COMMAND, CommandMask, CommandMaskCfg
 from cwi.robots import get_robot
 
@@ -56,6 +70,9 @@ DAGGER_ACTION_STD = 0.05
 """The student's action std in its rollouts (ours; see the module docstring)."""
 LOWER_DOF_TERM = "lower_dof_pos"
 LOWER_REFERENCE_TERM = "lower_joint_reference"
+REFERENCE_GOAL_TERM = "reference_goal"
+REFERENCE_SHARE = 0.5
+"""Share of training episodes whose goal and start are the clip's (ours; the rest: box goals)."""
 STUDENT_GROUPS = ("student", "student_joint")
 MASKED_COMMAND_TERM = "masked_command"
 MASK_TERM = "command_mask"
@@ -65,12 +82,24 @@ def _upper(env: ManagerBasedRlEnv) -> UpperReferenceCommand:
   return env.command_manager.get_term(UPPER_COMMAND)
 
 
+def _follows(env: ManagerBasedRlEnv) -> torch.Tensor:
+  """(N,) float: 1 where the episode tracks its clip's lower body, 0 for a box goal."""
+  loco: LocomotionCommand = env.command_manager.get_term(LOCO_COMMAND)
+  return loco.follows_reference.float()
+
+
 # Observation and reward terms.
 
 
 def lower_joint_reference(env: ManagerBasedRlEnv) -> torch.Tensor:
-  """(N, len(lower_joints)) the reference clip's leg joint angles at the current frame."""
-  return _upper(env).ref["lower_joint_pos"]
+  """(N, len(lower_joints)) the reference clip's leg joint angles at the current frame in a clip
+  episode, zeros in a box-goal episode (the legs have no reference there)."""
+  return _upper(env).ref["lower_joint_pos"] * _follows(env)[:, None]
+
+
+def reference_goal(env: ManagerBasedRlEnv) -> torch.Tensor:
+  """(N, 1) the episode kind: 1 clip episode, 0 box goal."""
+  return _follows(env)[:, None]
 
 
 def masked_command(env: ManagerBasedRlEnv) -> torch.Tensor:
@@ -95,9 +124,9 @@ def command_mask(env: ManagerBasedRlEnv) -> torch.Tensor:
 
 
 def lower_dof_pos_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
-  """exp(-|q_l - q_l^ref|^2 / sigma_q^2): the upper DoF kernel on the legs."""
+  """exp(-|q_l - q_l^ref|^2 / sigma_q^2): the upper DoF kernel on the legs, in clip episodes."""
   q = env.scene["robot"].data.joint_pos[:, asset_cfg.joint_ids]
-  return cwi_rewards.upper_dof_pos_reward(q, _upper(env).ref["lower_joint_pos"])
+  return cwi_rewards.upper_dof_pos_reward(q, _upper(env).ref["lower_joint_pos"]) * _follows(env)
 
 
 # The method's hooks.
@@ -111,11 +140,12 @@ def configure_env(env_cfg: ManagerBasedRlEnvCfg, stage: str, training: bool) -> 
   spec = get_robot(upper.robot)
   upper.full_body = True
   if training:
-    env_cfg.commands[LOCO_COMMAND].source = "reference"
+    loco = env_cfg.commands[LOCO_COMMAND]
+    loco.source, loco.reference_share = "mixed", REFERENCE_SHARE
   for name in ("teacher", "critic"):
-    env_cfg.observations[name].terms[LOWER_REFERENCE_TERM] = ObservationTermCfg(
-      func=lower_joint_reference
-    )
+    terms = env_cfg.observations[name].terms
+    terms[LOWER_REFERENCE_TERM] = ObservationTermCfg(func=lower_joint_reference)
+    terms[REFERENCE_GOAL_TERM] = ObservationTermCfg(func=reference_goal)
   weight = {t.name: t.weight for t in cwi_rewards.PAPER_REWARD_TERMS}["upper_dof_pos"]
   env_cfg.rewards[LOWER_DOF_TERM] = RewardTermCfg(
     func=lower_dof_pos_term,

@@ -17,7 +17,7 @@ from mjlab.utils.lab_api.math import matrix_from_quat
 
 from cwi.datasets.upper import Split
 from cwi.env.reference import DEVICE_FEATURES, UpperReference
-from cwi.env.resets import DataResetCfg, DataResetWriter
+from cwi.env.resets import DataResetCfg, DataResetWriter, clip_start_fields
 from cwi.env.sampling import AdaptiveFrameSampler
 from cwi.robots import get_robot
 from cwi.robots.spec import CommandRanges
@@ -154,34 +154,45 @@ class LocomotionCommand(CommandTerm):
   """g_l = [v_x, v_y, yaw rate, base height] (N, 4), uniform over the robot's command box, with a
   share of zero-velocity goals (stand / squat); `zero_velocity` (N,) flags those.
 
-  With `source="reference"` (HOVER*) the goal is instead the base state of the upper reference's
-  current frame, clamped to the command box: read whenever the goal is read, so it is the frame
-  of this very step whatever order the commands update in."""
+  With `source="reference"` the goal is instead the base state of the upper reference's current
+  frame, clamped to the command box: read whenever the goal is read, so it is the frame of this
+  very step whatever order the commands update in. With `source="mixed"` (HOVER*'s training) a
+  `reference_share` of the episodes (drawn per episode) follow the reference, the others get box
+  goals; `follows_reference` (N,) flags the former, and those episodes start from the clip's own
+  lower body (`UpperReferenceCommand.reset`)."""
 
   cfg: LocomotionCommandCfg
 
   def __init__(self, cfg: LocomotionCommandCfg, env: ManagerBasedRlEnv) -> None:
     super().__init__(cfg, env)
-    if cfg.source not in ("uniform", "reference"):
+    if cfg.source not in ("uniform", "reference", "mixed"):
       raise ValueError(
-        f"LocomotionCommandCfg.source must be 'uniform' or 'reference', got {cfg.source!r}"
+        f"LocomotionCommandCfg.source must be 'uniform', 'reference' or 'mixed', got {cfg.source!r}"
+      )
+    if not 0.0 <= cfg.reference_share <= 1.0:
+      raise ValueError(
+        f"LocomotionCommandCfg.reference_share must be in [0, 1], got {cfg.reference_share}"
       )
     self.spec = get_robot(cfg.robot)
     self.goal = torch.zeros(self.num_envs, 4, device=self.device)
     self.zero_velocity = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+    self.follows_reference = torch.full(
+      (self.num_envs,), cfg.source == "reference", dtype=torch.bool, device=self.device
+    )
+    """(N,) whether the env's goal is its upper reference clip's base motion this episode."""
     self._box = torch.tensor(
       [getattr(self.spec.command_ranges, f) for f in GOAL_FIELDS], device=self.device
     )
 
   @property
   def command(self) -> torch.Tensor:
-    if self.cfg.source == "reference":
+    if self.cfg.source != "uniform":
       self._follow_reference()
     return self.goal
 
   @property
   def zero_velocity(self) -> torch.Tensor:
-    if self.cfg.source == "reference":
+    if self.cfg.source != "uniform":
       self._follow_reference()
     return self._zero_velocity
 
@@ -190,7 +201,8 @@ class LocomotionCommand(CommandTerm):
     self._zero_velocity = value
 
   def _follow_reference(self) -> None:
-    """goal := the reference frame's [v_x, v_y, yaw rate, height] in the box, in place."""
+    """goal := the reference frame's [v_x, v_y, yaw rate, height] in the box, in place, for the
+    envs that follow the reference."""
     upper: UpperReferenceCommand = self._env.command_manager.get_term(UPPER_COMMAND)
     if "base_state" not in upper.ref:
       raise ValueError(
@@ -199,8 +211,19 @@ class LocomotionCommand(CommandTerm):
       )
     height, vx, vy, yaw_rate = upper.ref["base_state"].unbind(-1)
     goal = torch.stack([vx, vy, yaw_rate, height], dim=-1)
-    self.goal[:] = torch.minimum(torch.maximum(goal, self._box[:, 0]), self._box[:, 1])
-    self._zero_velocity[:] = (self.goal[:, :3].abs() < REFERENCE_STANDING_SPEED).all(dim=-1)
+    goal = torch.minimum(torch.maximum(goal, self._box[:, 0]), self._box[:, 1])
+    standing = (goal[:, :3].abs() < REFERENCE_STANDING_SPEED).all(dim=-1)
+    rows = self.follows_reference
+    self.goal[:] = torch.where(rows[:, None], goal, self.goal)
+    self._zero_velocity[:] = torch.where(rows, standing, self._zero_velocity)
+
+  def reset(self, env_ids: torch.Tensor | slice | None) -> dict[str, float]:
+    if self.cfg.source == "mixed":
+      # Per episode, before the goals are drawn and before the upper reference's reset reads it.
+      ids = _as_ids(env_ids, self.num_envs, self.device)
+      draw = torch.rand(len(ids), device=self.device) < self.cfg.reference_share
+      self.follows_reference[ids] = draw
+    return super().reset(env_ids)
 
   def _update_metrics(self) -> None:
     pass  # Tracking errors are metrics terms (cwi.env.mdp), logged as Episode_Metrics/*.
@@ -208,6 +231,7 @@ class LocomotionCommand(CommandTerm):
   def _resample_command(self, env_ids: torch.Tensor) -> None:
     if self.cfg.source == "reference":
       return  # The reference clip sets the goal.
+    # ("mixed": drawn for every env; those following the reference read the clip's instead.)
     ranges = self.spec.command_ranges
     goals, standing = sample_locomotion_goals(len(env_ids), ranges, self.cfg.zero_velocity_share)
     if self.cfg.forced_squat_share > 0.0:
@@ -298,9 +322,12 @@ class LocomotionCommandCfg(CommandTermCfg):
   forced_squat_share: float = 0.0
   """A share of the goals forced into squat mode at every resample (zero velocity, a height below
   standing; `force_squat_goals`), on top of `zero_velocity_share`; HOMIE* uses 1/3."""
-  source: Literal["uniform", "reference"] = "uniform"
+  source: Literal["uniform", "reference", "mixed"] = "uniform"
   """uniform: drawn in the command box (CWI); reference: the upper reference clip's own base
-  motion (HOVER*'s full-body teacher; needs `UpperReferenceCommandCfg.full_body`)."""
+  motion (needs `UpperReferenceCommandCfg.full_body`); mixed: per episode one or the other,
+  the reference with probability `reference_share` (HOVER*'s training)."""
+  reference_share: float = 0.5
+  """source="mixed": the share of episodes whose goal (and start state) is the clip's."""
   resampling_time_range: tuple[float, float] = (4.0, 8.0)
 
   def build(self, env: ManagerBasedRlEnv) -> LocomotionCommand:
@@ -468,14 +495,36 @@ class UpperReferenceCommand(CommandTerm):
         if HEAD_COMMAND in terms
         else None
       )
+      from_clip = clip_start = None
+      if loco.cfg.source != "uniform":
+        # Episodes that track the clip's base motion start from the clip's lower body.
+        from_clip = loco.follows_reference[ids]
+        clip_start = self._clip_lower_start(ids)
       self.writer.write(
         ids,
         loco.zero_velocity[ids],
         self.ref["joint_pos"][ids],
         self.ref["joint_vel"][ids],
         head,
+        from_clip=from_clip,
+        clip_start=clip_start,
       )
     return extras
+
+  def _clip_lower_start(self, ids: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The start state of envs `ids` from their reference frame's base state and legs (the
+    legs' velocity by a forward difference within the clip; 0 at its last frame)."""
+    if "lower_joint_pos" not in self.ref:
+      raise ValueError(
+        "starting from the clip's lower body needs UpperReferenceCommandCfg.full_body=True"
+      )
+    frame = self.frame[ids]
+    nxt, _ = self.reference.advance(frame)  # At a clip's end nxt == frame: zero velocity.
+    legs = self.reference.data["lower_joint_pos"]
+    q, q_next = legs[frame].float(), legs[nxt].float()
+    return clip_start_fields(
+      self.reference.data["base_state"][frame].float(), q, (q_next - q) / self._env.step_dt
+    )
 
   def _update_metrics(self) -> None:
     pass

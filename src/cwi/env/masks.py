@@ -15,7 +15,10 @@ redrawn until one is on (so its mode pattern is uniform over the three with a mo
 episode commands both halves; the mode bits' marginal is then 2/3, the sparsity bits'
 1/2. A mode that is on may still have all its elements hidden by sparsity (the two hands: 1/4):
 as in HOVER, the student then gets no command for that mode. Choices of ours where HOVER is not
-specific: the root command's elements are its four components, and the redraw rule above.
+specific: the root command's elements are its four components, and the redraw rule above. In an
+episode whose goal is not its clip's (HOVER*'s box-goal episodes, `LocomotionCommand.
+follows_reference` False) the legs have no reference: its lower joint mode is off and its root
+mode on (its sparsity bits as drawn).
 
 With `training=False` the masks are the deployable interface, the same for every env and episode:
 both hands' keypoints and the whole root command on, every joint reference off (`upper_joints`
@@ -30,6 +33,7 @@ from typing import TYPE_CHECKING
 import torch
 from mjlab.managers.command_manager import CommandTerm, CommandTermCfg
 
+from cwi.env.commands import LOCO_COMMAND
 from cwi.robots import get_robot
 
 if TYPE_CHECKING:
@@ -86,9 +90,11 @@ def draw_masks(
   mode_prob: float = 0.5,
   element_prob: float = 0.5,
   generator: torch.Generator | None = None,
+  lower_joints: torch.Tensor | None = None,
 ) -> torch.Tensor:
   """(num, M) float 0/1 masks: per body half, mode bits ~ Bernoulli(mode_prob) conditioned on at
-  least one on, times per-element sparsity bits ~ Bernoulli(element_prob)."""
+  least one on, times per-element sparsity bits ~ Bernoulli(element_prob). `lower_joints` (num,)
+  bool: where False, the lower joint mode is off and the root mode on."""
   for name, p in (("mode_prob", mode_prob), ("element_prob", element_prob)):
     if not 0.0 < p <= 1.0:
       raise ValueError(f"CommandMaskCfg.{name} must be in (0, 1], got {p}")
@@ -99,6 +105,10 @@ def draw_masks(
     on = torch.rand(num, len(modes), generator=generator) < mode_prob
     while (empty := ~on.any(dim=-1)).any():
       on[empty] = torch.rand(int(empty.sum()), len(modes), generator=generator) < mode_prob
+    if half == "lower" and lower_joints is not None:
+      no_legs = ~lower_joints.cpu()
+      on[no_legs, modes.index("joints")] = False
+      on[no_legs, modes.index("root")] = True
     for k, mode in enumerate(modes):
       mask[:, where[half, mode]] *= on[:, k : k + 1].float()
   return mask
@@ -141,7 +151,14 @@ class CommandMask(CommandTerm):
   def _resample_command(self, env_ids: torch.Tensor) -> None:
     if not self.cfg.training:
       return  # Fixed interface: set once in __init__.
-    drawn = draw_masks(len(env_ids), self.layout, self.cfg.mode_prob, self.cfg.element_prob)
+    loco = self._env.command_manager.get_term(LOCO_COMMAND)
+    drawn = draw_masks(
+      len(env_ids),
+      self.layout,
+      self.cfg.mode_prob,
+      self.cfg.element_prob,
+      lower_joints=loco.follows_reference[env_ids],
+    )
     self.mask[env_ids] = drawn.to(self.device)
 
   def _update_command(self, env_ids: torch.Tensor | None) -> None:

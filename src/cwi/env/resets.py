@@ -7,6 +7,10 @@ at; the neck starts at the head command. The base is put over the env origin wit
 (every M_l feature is expressed in the heading frame, so any yaw is as valid as the recorded one)
 and the state is perturbed within configurable ranges.
 
+An episode whose goal follows its reference clip (HOVER*'s, `LocomotionCommandCfg.source`)
+starts from that clip's lower body instead (`clip_start_fields`): its legs, base height and
+heading-frame v_x, v_y and yaw rate, with an upright base (M_u keeps no base roll or pitch).
+
 The frame is drawn with at least `AMP_WINDOW - 1` predecessors in its clip, and those are kept in
 `amp_history`: the AMP window of the new episode starts as the expert window that led to the
 start state (`cwi.env.amp.AmpWindow` reads it), not as zeros or a repeated frame.
@@ -23,7 +27,7 @@ import numpy as np
 import torch
 from mjlab.utils.lab_api.math import quat_from_matrix
 
-from cwi.datasets.lower import AMP_WINDOW, KINDS, LowerBodyLibrary
+from cwi.datasets.lower import AMP_WINDOW, KINDS, UPRIGHT_ROT6D, LowerBodyLibrary
 from cwi.env.reference import rot6d_to_matrix_torch
 from cwi.robots import get_robot
 
@@ -43,6 +47,25 @@ class DataResetCfg:
   """m/s on each axis."""
   base_ang_vel_noise: float = 0.1
   """rad/s on each axis."""
+
+
+def clip_start_fields(
+  base_state: torch.Tensor, lower_joint_pos: torch.Tensor, lower_joint_vel: torch.Tensor
+) -> dict[str, torch.Tensor]:
+  """A start state in `LowerBodyLibrary.reset_frames`' fields from an M_u frame's `base_state`
+  (n, 4: height, v_x, v_y, yaw rate) and leg angles and velocities (n, L): upright base, no
+  vertical velocity (the clip's roll, pitch and v_z are not in M_u)."""
+  height, vx, vy, yaw_rate = base_state.unbind(-1)
+  zero = torch.zeros_like(vx)
+  upright = torch.tensor(UPRIGHT_ROT6D, dtype=torch.float32, device=base_state.device)
+  return {
+    "base_height": height,
+    "base_rot6d": upright.expand(len(height), -1).clone(),
+    "base_lin_vel": torch.stack([vx, vy, zero], dim=-1),
+    "base_ang_vel": torch.stack([zero, zero, yaw_rate], dim=-1),
+    "joint_pos": lower_joint_pos,
+    "joint_vel": lower_joint_vel,
+  }
 
 
 class LowerStartFrames:
@@ -103,6 +126,8 @@ class DataResetWriter:
     self.start_kind = torch.zeros(env.num_envs, dtype=torch.long, device=self.device)
     """Index into KINDS of the library each env started from."""
     self.start_frame = torch.zeros(env.num_envs, dtype=torch.long, device=self.device)
+    self.from_clip = torch.zeros(env.num_envs, dtype=torch.bool, device=self.device)
+    """Whether the env's lower body started from its reference clip (not from M_l)."""
 
   def write(
     self,
@@ -111,9 +136,12 @@ class DataResetWriter:
     upper_joint_pos: torch.Tensor,
     upper_joint_vel: torch.Tensor,
     head_target: torch.Tensor | None,
+    from_clip: torch.Tensor | None = None,
+    clip_start: dict[str, torch.Tensor] | None = None,
   ) -> None:
     """Start envs `env_ids`: `zero_velocity` (n,) picks the squat library, the upper joints come
-    from the reference frame, the neck (if any) from `head_target` (n, H)."""
+    from the reference frame, the neck (if any) from `head_target` (n, H); the rows flagged in
+    `from_clip` (n,) take their lower body from `clip_start` (`clip_start_fields`) instead."""
     n = len(env_ids)
     if n == 0:
       return
@@ -132,7 +160,17 @@ class DataResetWriter:
         if name not in gathered:
           gathered[name] = torch.zeros(n, *value.shape[1:], device=self.device)
         gathered[name][rows] = value[f]
-    self.has_history[env_ids] = True
+    clip_rows = torch.zeros(n, dtype=torch.bool, device=self.device)
+    if from_clip is not None:
+      if clip_start is None:
+        raise ValueError("DataResetWriter.write: from_clip needs clip_start")
+      clip_rows = from_clip.to(self.device)
+      for name, value in clip_start.items():
+        rows = clip_rows.view(-1, *([1] * (value.dim() - 1)))
+        gathered[name] = torch.where(rows, value.to(self.device), gathered[name])
+    # A clip start has no expert AMP window behind it.
+    self.has_history[env_ids] = ~clip_rows
+    self.from_clip[env_ids] = clip_rows
     self.start_kind[env_ids] = kinds
     self.start_frame[env_ids] = frames
     self._write_root(env_ids, gathered)
