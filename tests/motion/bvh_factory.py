@@ -49,7 +49,7 @@ AXES: dict[str, np.ndarray] = {
 UP_AXIS: dict[str, str] = {"z_up": "+Z", "y_up": "+Y", "z_up_facing_minus_y": "+Z"}
 """The file's up axis for each axis map, as the importer names it."""
 
-PRESET_NAMINGS = ("cmu", "cmu_daz", "cmu_3dsmax", "lafan1", "mixamo")
+PRESET_NAMINGS = ("cmu", "cmu_daz", "cmu_3dsmax", "lafan1", "mixamo", "smpl")
 """Namings of the presets in `cwi.motion.presets`; `custom` is a made-up naming no preset knows."""
 
 LEG_LENGTH_M = 0.84
@@ -427,6 +427,34 @@ def _mixamo(t: _Tree) -> None:
       )
 
 
+def _smpl(t: _Tree) -> None:
+  """An AMASS-derived BVH: SMPL's joints under short names, spine2 between spine1 and spine3."""
+  t.add("root", None, "pelvis")
+  for side, tok, _ in _sides("l", "r"):
+    t.add(f"{tok}hip", "root", f"{side}_hip")
+    t.add(f"{tok}knee", f"{tok}hip", f"{side}_knee")
+    t.add(f"{tok}ankle", f"{tok}knee", f"{side}_ankle")
+    t.add(
+      f"{tok}foot", f"{tok}ankle", f"{side}_toe", end=t.beyond(f"{side}_ankle", f"{side}_toe", 0.3)
+    )
+  t.add("spine1", "root", "spine")
+  t.add("spine2", "spine1", point=t.lerp("spine", "chest", 0.5))
+  t.add("spine3", "spine2", "chest")
+  t.add("neck", "spine3", "neck")
+  t.add("head", "neck", "head", end=_head_top(t))
+  for side, tok, _ in _sides("l", "r"):
+    t.add(f"{tok}collar", "spine3", f"{side}_collar")
+    t.add(f"{tok}shoulder", f"{tok}collar", f"{side}_shoulder")
+    t.add(f"{tok}elbow", f"{tok}shoulder", f"{side}_elbow")
+    t.add(f"{tok}wrist", f"{tok}elbow", f"{side}_wrist")
+    t.add(
+      f"{tok}hand",
+      f"{tok}wrist",
+      f"{side}_hand",
+      end=t.beyond(f"{side}_wrist", f"{side}_hand", 0.4),
+    )
+
+
 def _custom(t: _Tree) -> None:
   """Made-up names no preset knows: `bone_<canonical>`, plus two finger joints."""
   leaves = {j for j in CANONICAL_JOINTS} - {p for p in CANONICAL_PARENTS.values() if p}
@@ -452,6 +480,7 @@ _TREES: dict[str, Callable[[_Tree], None]] = {
   "cmu_3dsmax": _cmu_3dsmax,
   "lafan1": _lafan1,
   "mixamo": _mixamo,
+  "smpl": _smpl,
   "custom": _custom,
 }
 
@@ -462,6 +491,7 @@ _JOINT_ORDER = {
   "cmu_3dsmax": "YXZ",
   "lafan1": "ZYX",
   "mixamo": "ZXY",
+  "smpl": "XYZ",
 }
 """Rotation order of non-root joints per naming (`custom` cycles through all six)."""
 

@@ -549,3 +549,27 @@ def test_odd_unit_is_estimated_on_import(tmp_path):
   motion = _import(tmp_path, clip)
   assert motion.source["unit"] == "estimated from leg length"
   assert motion.source["unit_scale_m"] == pytest.approx(0.82 / (LEG_LENGTH_M / 0.1))
+
+
+def test_smpl_named_bvh_files_are_recognised(tmp_path):
+  """AMASS-derived BVH files: SMPL's joints under short names (root, lhip, ..., rwrist) or under
+  SMPL's own (Pelvis, L_Hip, ..., R_Wrist)."""
+  clip = human_bvh("smpl", "cm", "y_up", frames=8)
+  short = load_human_motion(clip.write(tmp_path / "short.bvh"))
+  assert short.source["skeleton"] == "smpl" and short.joint_names == CANONICAL_JOINTS
+  full_names = {"root": "Pelvis", "spine1": "Spine1", "spine2": "Spine2", "spine3": "Spine3"}
+  full_names |= {"neck": "Neck", "head": "Head"}
+  for tok, side in (("l", "L_"), ("r", "R_")):
+    for part in ("hip", "knee", "ankle", "foot", "collar", "shoulder", "elbow", "wrist", "hand"):
+      full_names[f"{tok}{part}"] = f"{side}{part.capitalize()}"
+  text = re.sub(
+    r"^(\s*(?:ROOT|JOINT) )(\w+)$",
+    lambda m: m.group(1) + full_names[m.group(2)],
+    clip.text(),
+    flags=re.MULTILINE,
+  )
+  (tmp_path / "full.bvh").write_text(text)
+  full = load_human_motion(tmp_path / "full.bvh")
+  assert full.source["skeleton"] == "smpl_full" and full.joint_names == CANONICAL_JOINTS
+  np.testing.assert_allclose(full.positions, short.positions, atol=1e-9)
+  np.testing.assert_allclose(short.positions, _truth(clip, short), atol=TOL_M)

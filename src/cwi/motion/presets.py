@@ -101,6 +101,20 @@ _LIMBS_CMU = {
   "hand": ("{s}HandMiddle1", "{s}HandIndex1", "{s}HandIndex1_end", "{s}Hand_end"),
 }
 
+_LIMBS_SMPL = {
+  "hip": ("{s}hip",),
+  "knee": ("{s}knee",),
+  "ankle": ("{s}ankle",),
+  "toe": ("{s}foot", "{s}toe", "{s}toes", "{s}ankle_end"),
+  "collar": ("{s}collar", "{s}clavicle"),
+  "shoulder": ("{s}shoulder",),
+  "elbow": ("{s}elbow",),
+  "wrist": ("{s}wrist",),
+  "hand": ("{s}hand", "{s}wrist_end"),
+}
+"""SMPL's body joints per side. SMPL's `foot` is the ball of the foot (our toe); its `hand` (joint
+22/23, absent from 22-joint exports) a point on the hand beyond the wrist."""
+
 PRESETS: tuple[SkeletonMapping, ...] = (
   SkeletonMapping(
     name="cmu",
@@ -178,6 +192,33 @@ PRESETS: tuple[SkeletonMapping, ...] = (
       **_sided(_LIMBS_CMU, "Left", "Right"),
     },
     signature=("Spine2", "LeftToeBase", "LeftUpLeg"),
+  ),
+  # AMASS-derived BVH files: SMPL's joints under short names (root, lhip, lknee, ..., rwrist).
+  # SMPL's spine2 has no canonical slot; spine1 -> spine3 spans it.
+  SkeletonMapping(
+    name="smpl",
+    joints={
+      "pelvis": ("root", "pelvis"),
+      "spine": ("spine1", "lowerback"),
+      "chest": ("spine3", "chest", "upperback"),
+      "neck": ("neck",),
+      "head": ("head",),
+      **_sided(_LIMBS_SMPL, "l", "r"),
+    },
+    signature=("root", "lhip", "lknee", "lankle", "rwrist"),
+  ),
+  # The same joints under SMPL's own names (Pelvis, L_Hip, ..., R_Wrist).
+  SkeletonMapping(
+    name="smpl_full",
+    joints={
+      "pelvis": ("Pelvis",),
+      "spine": ("Spine1",),
+      "chest": ("Spine3",),
+      "neck": ("Neck",),
+      "head": ("Head",),
+      **_sided(_LIMBS_SMPL, "L_", "R_"),
+    },
+    signature=("Pelvis", "L_Hip", "L_Knee", "Spine3", "R_Wrist"),
   ),
 )
 
