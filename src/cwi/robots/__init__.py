@@ -4,13 +4,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import cache
+from typing import TYPE_CHECKING
 
-from cwi.robots.spec import RobotSpec
+if TYPE_CHECKING:
+  from cwi.robots.spec import RobotSpec
 
 _FACTORIES: dict[str, Callable[[], RobotSpec]] = {}
+_BUILTIN = ("oli", "g1")
 
 
 def _register_builtin() -> None:
+  # The built-in robots' actuators and collisions are mjlab cfgs: imported when a spec is built.
   from cwi.robots.g1 import make_g1_spec
   from cwi.robots.oli import make_oli_spec
 
@@ -19,8 +23,8 @@ def _register_builtin() -> None:
 
 
 def robot_names() -> tuple[str, ...]:
-  _register_builtin()
-  return tuple(_FACTORIES)
+  """The known robots' names (without building any: no mjlab import)."""
+  return tuple(dict.fromkeys((*_BUILTIN, *_FACTORIES)))
 
 
 @cache
@@ -31,6 +35,14 @@ def get_robot(name: str) -> RobotSpec:
   if key not in _FACTORIES:
     raise KeyError(f"unknown robot '{name}'; known robots: {', '.join(_FACTORIES)}")
   return _FACTORIES[key]()
+
+
+def __getattr__(name: str):
+  if name == "RobotSpec":  # `from cwi.robots import RobotSpec`, without importing it eagerly.
+    from cwi.robots.spec import RobotSpec
+
+    return RobotSpec
+  raise AttributeError(f"module 'cwi.robots' has no attribute {name!r}")
 
 
 __all__ = ["RobotSpec", "get_robot", "robot_names"]

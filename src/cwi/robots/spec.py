@@ -14,13 +14,15 @@ import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import mujoco
 import numpy as np
-from mjlab.actuator import BuiltinPositionActuatorCfg
-from mjlab.entity import Entity, EntityArticulationInfoCfg, EntityCfg
-from mjlab.utils.spec_config import CollisionCfg
+
+if TYPE_CHECKING:  # mjlab is imported when an entity is built, not to read a robot's spec.
+  from mjlab.actuator import BuiltinPositionActuatorCfg
+  from mjlab.entity import EntityCfg
+  from mjlab.utils.spec_config import CollisionCfg
 
 JointGroup = Literal["lower", "upper", "head"]
 Side = Literal["left", "right"]
@@ -265,6 +267,8 @@ class RobotSpec:
 
   def entity_cfg(self) -> EntityCfg:
     """A fresh mjlab EntityCfg: articulation, PD actuators, collisions, standing at q0."""
+    from mjlab.entity import EntityArticulationInfoCfg, EntityCfg
+
     return EntityCfg(
       init_state=EntityCfg.InitialStateCfg(
         pos=(0.0, 0.0, self.standing_base_height),
@@ -280,6 +284,8 @@ class RobotSpec:
 
   def compile_sim_model(self) -> mujoco.MjModel:
     """The model mjlab simulates: the MJCF plus actuators, armature and collision settings."""
+    from mjlab.entity import Entity
+
     return Entity(self.entity_cfg()).spec.compile()
 
   @cached_property

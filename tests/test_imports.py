@@ -1,0 +1,47 @@
+"""Import rules: what importing a piece of cwi pulls in (fresh interpreters, so nothing else in the
+test process has imported it before)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+
+def _run(code: str) -> str:
+  done = subprocess.run(
+    [sys.executable, "-W", "ignore", "-c", code], capture_output=True, text=True, timeout=300
+  )
+  assert done.returncode == 0, done.stderr[-2000:]
+  return done.stdout.strip()
+
+
+def test_the_package_and_the_robot_list_import_nothing_heavy() -> None:
+  out = _run(
+    "import sys, cwi, cwi.robots\n"
+    "names = cwi.robots.robot_names()\n"
+    "print(names, sorted(m for m in ('mjlab', 'torch', 'warp') if m in sys.modules))"
+  )
+  assert out == "('oli', 'g1') []"
+
+
+def test_mjlab_lists_the_cwi_tasks_when_imported_first() -> None:
+  """mjlab's own train / play: `import mjlab` loads our entry point, which registers."""
+  out = _run(
+    "import mjlab\nfrom mjlab.tasks.registry import list_tasks\n"
+    "print(sorted(t for t in list_tasks() if t.startswith('Cwi-')))"
+  )
+  assert "Cwi-Teacher-Oli" in out and "Cwi-Student-G1-Joint" in out
+
+
+def test_a_cwi_module_may_be_what_imports_mjlab_first() -> None:
+  """mjlab's first import in the middle of a cwi module's (here the robot spec's, then G1's) must
+  not import that half-initialised module again through the entry point."""
+  out = _run(
+    "import cwi.robots.spec\n"
+    "from cwi.robots import get_robot\n"
+    "get_robot('g1')\n"
+    "from cwi.env.tasks import task_id\n"
+    "from mjlab.tasks.registry import list_tasks\n"
+    "print(task_id('g1', 'teacher') in list_tasks())"
+  )
+  assert out == "True"
