@@ -242,3 +242,58 @@ def test_ctrl_c_ends_with_one_line_and_status_130(two_inputs: Path, tmp_path: Pa
     parent.kill()
     for pid in _still_running(workers, wait_s=0.0):
       os.kill(pid, signal.SIGKILL)
+
+
+# --- an upright human gives an upright base (issue 15 item 16) ----------------------------------
+
+
+def _smpl_bvh_from_approximate_skeleton(path: Path, frames: int = 60) -> Path:
+  """An AMASS-derived BVH as converters write it: SMPL's short names, the built-in approximate
+  SMPL skeleton in the template's axes (Y up, cm), the AMASS root orientation of a standing
+  subject (Z up world) and the arms lowered."""
+  from scipy.spatial.transform import Rotation
+
+  from cwi.motion.amass import APPROX_REST_JOINTS, SMPL_BODY_PARENTS
+
+  from ..motion.bvh_factory import POSITION_CHANNELS, BvhSkeleton, rotation_channels, write_bvh
+
+  names = ("root", "lhip", "rhip", "spine1", "lknee", "rknee", "spine2", "lankle", "rankle")
+  names += ("spine3", "lfoot", "rfoot", "neck", "lcollar", "rcollar", "head", "lshoulder")
+  names += ("rshoulder", "lelbow", "relbow", "lwrist", "rwrist")
+  rest = APPROX_REST_JOINTS[: len(names)] * 100.0
+  offsets = rest - rest[[max(p, 0) for p in SMPL_BODY_PARENTS]]
+  channels = tuple(
+    (POSITION_CHANNELS if j == 0 else ()) + rotation_channels("ZYX") for j in range(len(names))
+  )
+  skeleton = BvhSkeleton(names, SMPL_BODY_PARENTS, offsets, channels, {15: np.array([0, 10.0, 0])})
+  euler = np.zeros((frames, len(names), 3))
+  euler[:, 0] = Rotation.from_euler("x", 90, degrees=True).as_euler("ZYX", degrees=True)
+  for joint, angle in ((16, -70.0), (17, 70.0)):
+    euler[:, joint] = Rotation.from_euler("z", angle, degrees=True).as_euler("ZYX", degrees=True)
+  root = np.tile([0.0, 0.0, 93.0], (frames, 1))
+  return write_bvh(path, skeleton, root, euler, 1.0 / 30.0)
+
+
+def _base_tilt_deg(clip: RobotClip) -> np.ndarray:
+  up = clip.body_rot_w[:, clip.body_names.index(clip.body_names[0]), :, 2]
+  return np.degrees(np.arccos(np.clip(up[:, 2], -1.0, 1.0)))
+
+
+@pytest.mark.parametrize("robot", ["oli", "g1"])
+def test_an_upright_smpl_human_gives_an_upright_base(tmp_path: Path, robot: str) -> None:
+  from cwi.motion.load import load_human_motion
+  from cwi.retarget.pipeline import RetargetPipeline
+
+  trans = np.tile([0.0, 0.0, 0.93], (60, 1))
+  sources = [
+    _amass(tmp_path / "stand.npz", trans, fps=30.0),
+    _smpl_bvh_from_approximate_skeleton(tmp_path / "stand.bvh"),
+  ]
+  pipeline = RetargetPipeline(robot)
+  for source in sources:
+    motion = load_human_motion(source)
+    head = motion.position("head")
+    feet = 0.5 * (motion.position("left_ankle") + motion.position("right_ankle"))
+    assert np.all(np.abs(head[:, :2] - feet[:, :2]).max(axis=-1) < 0.1)  # the human is upright
+    clip = pipeline.retarget(motion)
+    assert _base_tilt_deg(clip).max() < 2.0, (source.name, _base_tilt_deg(clip).max())
