@@ -336,10 +336,10 @@ def format_table(result: dict) -> str:
   episodes = result.get("protocol", {}).get("episodes", "?")
   lines = [
     f"{result['task']}  ({result['checkpoint']['path']})",
-    f"{'metric':<12} {'value':>10}  {'95 % CI (bootstrap, ' + str(episodes) + ' episodes)':<36}",
+    f"{'metric':<12} {'value':>10} {'unit':<8} 95 % CI (bootstrap over {episodes} episodes)",
   ]
   for name, unit in METRIC_UNITS.items():
     value = result["metrics"].get(name)
     text = "n/a" if value is None else f"{value:10.4g}"
-    lines.append(f"{name:<12} {text:>10}  {format_interval(intervals.get(name)):<36} {unit}")
+    lines.append(f"{name:<12} {text:>10} {unit:<8} {format_interval(intervals.get(name))}")
   return "\n".join(lines)
