@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from cwi.learning.train import TrainOptions
+from cwi.learning.options import TrainOptions
 
 
 def small_run(log_dir: Path, dataset: Path | str, **options: Any) -> TrainOptions:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from cwi.learning.train import TrainOptions
+from cwi.learning.options import TrainOptions
 from cwi.variants import METHODS, method, stage_options
 
 

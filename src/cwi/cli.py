@@ -22,7 +22,7 @@ from cwi.deploy.teleop import TeleopOptions  # noqa: E402
 from cwi.env.play import PlayOptions  # noqa: E402
 from cwi.evaluation.experiment import ExperimentOptions  # noqa: E402
 from cwi.evaluation.protocol import EvalOptions, EvalProtocol  # noqa: E402
-from cwi.learning.train import TrainOptions  # noqa: E402
+from cwi.learning.options import TrainOptions  # noqa: E402
 from cwi.robots import get_robot, robot_names  # noqa: E402
 from cwi.robots.spec import RobotSpec  # noqa: E402
 
@@ -568,7 +568,22 @@ COMMANDS: dict[str, type] = {
 }
 
 
+VERBOSE_FLAG = "--verbose"
+"""Anywhere on the command line: show what is quiet by default (Warp's kernel-compile lines)."""
+
+
+def quiet_by_default(argv: list[str]) -> list[str]:
+  """`argv` without `--verbose`; without it, Warp (through mjlab) compiles its kernels quietly
+  (mjlab reads MJLAB_WARP_QUIET when it is first imported, so this runs before any command)."""
+  if VERBOSE_FLAG in argv:
+    os.environ["MJLAB_WARP_QUIET"] = "0"
+    return [a for a in argv if a != VERBOSE_FLAG]
+  os.environ.setdefault("MJLAB_WARP_QUIET", "1")
+  return argv
+
+
 def main(argv: list[str] | None = None) -> int:
+  argv = quiet_by_default(list(sys.argv[1:] if argv is None else argv))
   cmd = tyro.extras.subcommand_cli_from_dict(
     COMMANDS, args=argv, config=(tyro.conf.OmitSubcommandPrefixes,), prog="cwi"
   )

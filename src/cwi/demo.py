@@ -13,8 +13,6 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import torch
-
 from cwi.files import write_file_atomic, write_json
 
 
@@ -35,12 +33,15 @@ class DemoOptions:
 def run_demo(options: DemoOptions, log: Callable[[str], None] = print) -> dict:
   from cwi.env.data import ensure_synthetic_dataset
   from cwi.evaluation.protocol import EvalOptions, run_eval
-  from cwi.learning.train import TrainOptions, describe, run_training
+  from cwi.learning.options import TrainOptions
+  from cwi.learning.train import describe, run_training
 
   out = Path(options.out).resolve()
   out.mkdir(parents=True, exist_ok=True)
   if options.device == "cpu":
     # Small tensor ops dominate at CPU sizes; a second intra-op thread mostly waits.
+    import torch
+
     torch.set_num_threads(1)
   started = time.time()
   log(f"[demo 1/4] synthetic dataset for {options.robot} (built once, then cached)")

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from cwi.learning.bc import BcSchedule
-from cwi.learning.train import TrainOptions
+from cwi.learning.options import TrainOptions
 
 
 @dataclass(frozen=True)

@@ -13,14 +13,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
-import torch
-
 if TYPE_CHECKING:
+  import torch
   from mjlab.rl import RslRlVecEnvWrapper
 
 Agent = Literal["zero", "random"]
 Viewer = Literal["auto", "viser", "native", "none"]
-Policy = Callable[[object], torch.Tensor]
+Policy = Callable[[object], "torch.Tensor"]
 UPPER_ERROR_METRIC = "upper_pos_error_m"
 HAND_ERROR_METRIC = "hand_pos_error_m"
 
@@ -86,6 +85,7 @@ def run_play(task: str, options: PlayOptions) -> int:
   if options.viewer == "none" and options.steps < 1:
     raise ValueError(f"--steps must be at least 1 without a viewer, got {options.steps}")
 
+  import torch
   from mjlab.rl import RslRlVecEnvWrapper
   from mjlab.tasks.registry import load_env_cfg, load_rl_cfg
   from mjlab.utils.torch import configure_torch_backends
@@ -139,6 +139,8 @@ def run_play(task: str, options: PlayOptions) -> int:
 
 
 def dummy_policy(env: RslRlVecEnvWrapper, agent: Agent) -> Policy:
+  import torch
+
   shape = env.unwrapped.action_space.shape
   device = env.unwrapped.device
   if agent == "zero":
@@ -165,6 +167,8 @@ def _run_viewer(env: RslRlVecEnvWrapper, policy: Policy, options: PlayOptions) -
 def run_headless(env: RslRlVecEnvWrapper, policy: Policy, steps: int) -> None:
   """`steps` env steps; a line per second of sim time (and one for a final partial second): mean
   reward per step, failures (terminations other than time-outs), mean K_u and hand errors."""
+  import torch
+
   base = env.unwrapped
   metrics = base.metrics_manager.cfg
   # The metrics manager's cfg terms hold the resolved entity cfgs, so they can be evaluated as is.

@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
-import torch
+if TYPE_CHECKING:  # bc_loss works on tensors; the schedule (a CLI option) needs no torch.
+  import torch
 
 ScheduleKind = Literal["constant", "linear", "exponential", "cosine"]
 SCHEDULE_KINDS: tuple[ScheduleKind, ...] = ("constant", "linear", "exponential", "cosine")

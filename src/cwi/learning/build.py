@@ -14,9 +14,10 @@ from rsl_rl.utils import resolve_callable, resolve_obs_groups
 from tensordict import TensorDict
 
 from cwi.learning.bc import BcSchedule
-from cwi.learning.config import TeacherDiscriminators, active_reward_groups
+from cwi.learning.config import active_reward_groups
 from cwi.learning.discriminator import AmpStyle
 from cwi.learning.mc_ppo import AMP_OBS, TEACHER_OBS_SET, MultiCriticPPO
+from cwi.learning.options import TeacherDiscriminators
 from cwi.learning.storage import GroupedRolloutStorage
 
 CWI_FIELDS = (

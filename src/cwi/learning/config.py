@@ -5,15 +5,13 @@ and names `MultiCriticPPO` as the algorithm class."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
 
 from mjlab.rl import RslRlModelCfg, RslRlOnPolicyRunnerCfg, RslRlPpoAlgorithmCfg
 
 from cwi.env.rewards import REWARD_GROUPS
 from cwi.learning.bc import BcSchedule
+from cwi.learning.options import AmpMode, TeacherDiscriminators
 
-AmpMode = Literal["dual", "single", "none"]
-TeacherDiscriminators = Literal["frozen", "fine-tune"]
 STYLE_GROUP = "style"
 """The reward group the discriminators fill (the env leaves its column at zero)."""
 

@@ -17,7 +17,6 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Literal
 
 import torch
 from mjlab.rl import MjlabOnPolicyRunner, RslRlVecEnvWrapper
@@ -29,52 +28,9 @@ from cwi.env.grouped import CwiRlEnv
 from cwi.env.randomization import RandomizationCfg
 from cwi.env.tasks import parse_task_id, task_id
 from cwi.files import write_json
-from cwi.learning.bc import BcSchedule
 from cwi.learning.build import TEACHER_ACTOR_CFG
-from cwi.learning.config import AmpMode, TeacherDiscriminators, active_reward_groups
-
-Stage = Literal["teacher", "student"]
-StudentVariant = Literal["deploy", "joint"]
-Distillation = Literal["rl+bc", "bc", "rl"]
-STUDENT_TASK_VARIANT = {"deploy": "student", "joint": "student_joint"}
-
-
-@dataclass
-class TrainOptions:
-  stage: Stage = "teacher"
-  method: str = "cwi"
-  """The method of the paper's studies (`cwi.variants.METHODS`): cwi; the ablations no-mc,
-  no-distill, single-amp, no-amp, no-amass-up; the baselines hover, falcon, homie (falcon and
-  homie are single-stage: `cwi train student`). Its switches override the options below."""
-  robot: str = "oli"
-  variant: StudentVariant = "deploy"
-  """Student only: deploy (hand keypoints) or joint (plus the 17 upper joint references)."""
-  dataset: str = ""
-  num_envs: int = 4096
-  max_iterations: int = 1000
-  device: str = "cpu"
-  seed: int = 42
-  log_root: str = "logs/cwi"
-  run_name: str = ""
-  save_interval: int = 50
-  logger: Literal["tensorboard", "wandb"] = "tensorboard"
-  resume: str | None = None
-  """A checkpoint of an earlier run of the same task to continue from."""
-  amp: AmpMode = "dual"
-  single_critic: bool = False
-  teacher: str | None = None
-  """Student only: the teacher run's checkpoint."""
-  distillation: Distillation = "rl+bc"
-  bc: BcSchedule | None = None
-  """Student only: lambda(it) of the BC term; None keeps the task's (1.0 -> 0.1 over 1000 its)."""
-  init_critic_from_teacher: bool = True
-  teacher_discriminators: TeacherDiscriminators = "frozen"
-  """Student with a teacher: its discriminators start as the teacher's; frozen (the teacher's
-  style reward, as the paper's L_RL) or fine-tune (trained on against the student's windows)."""
-  num_steps_per_env: int = 24
-  upper_reference: Literal["m_u", "random_joints"] = "m_u"
-  """Training references of the upper body: M_u (CWI) or random joint targets (w/o AMASS-up)."""
-  randomization: bool = True
+from cwi.learning.config import active_reward_groups
+from cwi.learning.options import STUDENT_TASK_VARIANT, TrainOptions
 
 
 @dataclass

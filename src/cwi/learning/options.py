@@ -1,0 +1,54 @@
+"""What `cwi train` is asked to do: `TrainOptions`, the run's options (the CLI's flags), in a module
+that imports neither torch nor mjlab, so the CLI builds its help without them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from cwi.learning.bc import BcSchedule
+
+AmpMode = Literal["dual", "single", "none"]
+TeacherDiscriminators = Literal["frozen", "fine-tune"]
+Stage = Literal["teacher", "student"]
+StudentVariant = Literal["deploy", "joint"]
+Distillation = Literal["rl+bc", "bc", "rl"]
+STUDENT_TASK_VARIANT = {"deploy": "student", "joint": "student_joint"}
+
+
+@dataclass
+class TrainOptions:
+  stage: Stage = "teacher"
+  method: str = "cwi"
+  """The method of the paper's studies (`cwi.variants.METHODS`): cwi; the ablations no-mc,
+  no-distill, single-amp, no-amp, no-amass-up; the baselines hover, falcon, homie (falcon and
+  homie are single-stage: `cwi train student`). Its switches override the options below."""
+  robot: str = "oli"
+  variant: StudentVariant = "deploy"
+  """Student only: deploy (hand keypoints) or joint (plus the 17 upper joint references)."""
+  dataset: str = ""
+  num_envs: int = 4096
+  max_iterations: int = 1000
+  device: str = "cpu"
+  seed: int = 42
+  log_root: str = "logs/cwi"
+  run_name: str = ""
+  save_interval: int = 50
+  logger: Literal["tensorboard", "wandb"] = "tensorboard"
+  resume: str | None = None
+  """A checkpoint of an earlier run of the same task to continue from."""
+  amp: AmpMode = "dual"
+  single_critic: bool = False
+  teacher: str | None = None
+  """Student only: the teacher run's checkpoint."""
+  distillation: Distillation = "rl+bc"
+  bc: BcSchedule | None = None
+  """Student only: lambda(it) of the BC term; None keeps the task's (1.0 -> 0.1 over 1000 its)."""
+  init_critic_from_teacher: bool = True
+  teacher_discriminators: TeacherDiscriminators = "frozen"
+  """Student with a teacher: its discriminators start as the teacher's; frozen (the teacher's
+  style reward, as the paper's L_RL) or fine-tune (trained on against the student's windows)."""
+  num_steps_per_env: int = 24
+  upper_reference: Literal["m_u", "random_joints"] = "m_u"
+  """Training references of the upper body: M_u (CWI) or random joint targets (w/o AMASS-up)."""
+  randomization: bool = True
