@@ -20,7 +20,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from cwi.evaluation import metrics
 from cwi.files import write_json
@@ -99,6 +98,7 @@ def method_of_checkpoint(checkpoint: Path) -> str:
 
 
 def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
+  import torch
   from mjlab.rl import RslRlVecEnvWrapper
   from mjlab.tasks.registry import load_rl_cfg
 
@@ -194,6 +194,8 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
 def rollout(env, policy, steps: int) -> dict[str, np.ndarray]:
   """Run every env for one episode of at most `steps` steps; record what the metrics read. An
   env whose episode ended is masked out (`alive` False) for the rest of the horizon."""
+  import torch
+
   from cwi.env import mdp
   from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND
 
@@ -297,6 +299,8 @@ def dtw_by_kind(record: dict[str, np.ndarray], clips: dict[str, list[np.ndarray]
 
 
 def provenance(checkpoint: Path) -> dict:
+  import torch
+
   digest = hashlib.sha256(checkpoint.read_bytes()).hexdigest()[:16]
   saved = torch.load(checkpoint, map_location="cpu", weights_only=False)
   return {
