@@ -45,3 +45,14 @@ def test_a_cwi_module_may_be_what_imports_mjlab_first() -> None:
     "print(task_id('g1', 'teacher') in list_tasks())"
   )
   assert out == "True"
+
+
+def test_the_cli_imports_neither_torch_nor_mjlab() -> None:
+  """`cwi --help` and `cwi robots list` start in well under a second: every command's options
+  are light, and a command imports what it needs when it runs."""
+  out = _run(
+    "import sys\nfrom cwi.cli import main\n"
+    "assert main(['robots', 'list']) == 0\n"
+    "print(sorted(m for m in ('mjlab', 'torch', 'warp') if m in sys.modules))"
+  )
+  assert out.splitlines()[-1] == "[]"

@@ -7,7 +7,7 @@ import os
 import sys
 import warnings
 from dataclasses import dataclass, field
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import tyro
@@ -23,8 +23,10 @@ from cwi.env.play import PlayOptions  # noqa: E402
 from cwi.evaluation.experiment import ExperimentOptions  # noqa: E402
 from cwi.evaluation.protocol import EvalOptions, EvalProtocol  # noqa: E402
 from cwi.learning.options import TrainOptions  # noqa: E402
-from cwi.robots import get_robot, robot_names  # noqa: E402
-from cwi.robots.spec import RobotSpec  # noqa: E402
+from cwi.robots import get_robot, robot_description, robot_names  # noqa: E402
+
+if TYPE_CHECKING:
+  from cwi.robots.spec import RobotSpec
 
 
 def _joint_table(spec: RobotSpec) -> str:
@@ -85,7 +87,7 @@ class RobotsList:
 
   def run(self) -> None:
     for name in robot_names():
-      print(f"{name:<6} {get_robot(name).description}")
+      print(f"{name:<6} {robot_description(name)}")
 
 
 @dataclass

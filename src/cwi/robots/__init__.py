@@ -10,7 +10,12 @@ if TYPE_CHECKING:
   from cwi.robots.spec import RobotSpec
 
 _FACTORIES: dict[str, Callable[[], RobotSpec]] = {}
-_BUILTIN = ("oli", "g1")
+BUILTIN_DESCRIPTIONS: dict[str, str] = {
+  "oli": "LimX Oli (HU_D04_01), 31 DoF, 1.65 m, 52.9 kg; the CWI paper's robot",
+  "g1": "Unitree G1, 29 DoF (no neck: no head command), from mjlab's asset zoo",
+}
+"""The built-in robots' one-line descriptions (their specs use these), listed without building."""
+_BUILTIN = tuple(BUILTIN_DESCRIPTIONS)
 
 
 def _register_builtin() -> None:
@@ -25,6 +30,11 @@ def _register_builtin() -> None:
 def robot_names() -> tuple[str, ...]:
   """The known robots' names (without building any: no mjlab import)."""
   return tuple(dict.fromkeys((*_BUILTIN, *_FACTORIES)))
+
+
+def robot_description(name: str) -> str:
+  """One line about robot `name`; a built-in one's without building its spec (no mjlab)."""
+  return BUILTIN_DESCRIPTIONS.get(name.lower()) or get_robot(name).description
 
 
 @cache
@@ -45,4 +55,4 @@ def __getattr__(name: str):
   raise AttributeError(f"module 'cwi.robots' has no attribute {name!r}")
 
 
-__all__ = ["RobotSpec", "get_robot", "robot_names"]
+__all__ = ["RobotSpec", "get_robot", "robot_description", "robot_names"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 from mjlab.actuator import BuiltinPositionActuatorCfg
 from mjlab.asset_zoo.robots.unitree_g1 import g1_constants as g1
 
+from cwi.robots import BUILTIN_DESCRIPTIONS
 from cwi.robots.spec import (
   HAND_KEYPOINT_OFFSETS,
   LEG_PARTS,
@@ -48,7 +49,7 @@ def make_g1_spec() -> RobotSpec:
   }
   return RobotSpec(
     name="g1",
-    description="Unitree G1, 29 DoF (no neck: no head command), from mjlab's asset zoo",
+    description=BUILTIN_DESCRIPTIONS["g1"],
     spec_fn=g1.get_spec,
     lower_joints=LOWER_JOINTS,
     upper_joints=UPPER_JOINTS,

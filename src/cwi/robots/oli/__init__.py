@@ -10,6 +10,7 @@ import mujoco
 from mjlab.actuator import BuiltinPositionActuatorCfg
 from mjlab.utils.spec_config import CollisionCfg
 
+from cwi.robots import BUILTIN_DESCRIPTIONS
 from cwi.robots.spec import (
   ACTION_SCALE_EFFORT_FRACTION,
   HAND_KEYPOINT_OFFSETS,
@@ -118,7 +119,7 @@ def make_oli_spec() -> RobotSpec:
   }
   return RobotSpec(
     name="oli",
-    description="LimX Oli (HU_D04_01), 31 DoF, 1.65 m, 52.9 kg; the CWI paper's robot",
+    description=BUILTIN_DESCRIPTIONS["oli"],
     spec_fn=get_spec,
     lower_joints=LOWER_JOINTS,
     upper_joints=UPPER_JOINTS,
