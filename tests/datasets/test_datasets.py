@@ -22,8 +22,6 @@ from cwi.datasets import (
   build_dataset,
   find_clips,
   load_clip,
-  rot6d,
-  rot_z,
 )
 from cwi.datasets.lower import (
   UPRIGHT_ROT6D,
@@ -45,8 +43,8 @@ from cwi.datasets.upper import (
   upper_features,
 )
 from cwi.features import LOWER_STATE_FEATURES, RESET_FEATURES
+from cwi.geometry import rot6d, rot_z, wxyz_to_matrix
 from cwi.motion import synthetic
-from cwi.motion.kinematics import wxyz_to_matrix
 from cwi.retarget.clip import load_clip_arrays
 from cwi.retarget.pipeline import RetargetPipeline
 from cwi.robots import get_robot
@@ -580,7 +578,7 @@ def test_frame_math_round_trips() -> None:
   np.testing.assert_allclose(
     rot @ np.swapaxes(rot, -1, -2), np.broadcast_to(np.eye(3), rot.shape), atol=1e-12
   )
-  from cwi.datasets import rot6d_to_matrix
+  from cwi.geometry import rot6d_to_matrix
 
   np.testing.assert_allclose(rot6d_to_matrix(rot6d(rot)), rot, atol=1e-12)
   np.testing.assert_allclose(

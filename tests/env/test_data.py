@@ -79,8 +79,8 @@ def test_advancing_stops_at_the_clip_end(dataset) -> None:
 
 
 def test_rot6d_twins_agree() -> None:
-  from cwi.datasets import rot6d_to_matrix
   from cwi.env.reference import rot6d_to_matrix_torch
+  from cwi.geometry import rot6d_to_matrix
 
   six = np.random.default_rng(0).normal(size=(50, 6))
   want = rot6d_to_matrix(six)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from cwi.geometry import matrix_to_wxyz
 from cwi.motion.human import SIDES, HumanMotion
-from cwi.motion.kinematics import matrices_to_wxyz
 from cwi.retarget.robot_points import KEY_POINT_ROLES, RobotPoints, hand_rest_frame
 
 
@@ -65,7 +65,7 @@ def human_from_robot(points: RobotPoints, root_pos, root_rot, q, fps: float) -> 
     fps=fps,
     joint_names=names,
     positions=np.stack([posed[n] for n in names], axis=1),
-    rotations=matrices_to_wxyz(rotations),
+    rotations=matrix_to_wxyz(rotations),
     rest_positions=np.stack([rest[n][0] for n in names]),
     source={"name": "robot_roundtrip", "format": "test"},
   ).validate()

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from cwi.files import chmod_like_umask, write_json
-from cwi.motion.kinematics import wxyz_to_matrix
+from cwi.geometry import rot_z, wxyz_to_matrix, yaw_of
 
 CLIP_SUFFIX = ".npz"
 DATASET_FILE = "dataset.json"
@@ -66,44 +66,6 @@ def find_clips(clips_dir: str | Path) -> list[ClipFile]:
       continue
     found.append(ClipFile(rel.with_suffix("").as_posix(), path))
   return found
-
-
-# ----------------------------------------------------------------------------------------------
-# Frame math (numpy, vectorised over leading axes)
-
-
-def rot6d(rot: np.ndarray) -> np.ndarray:
-  """(..., 3, 3) -> (..., 6): the first column of R, then the second (Zhou et al. 2019)."""
-  return np.concatenate([rot[..., :, 0], rot[..., :, 1]], axis=-1)
-
-
-def rot6d_to_matrix(six: np.ndarray) -> np.ndarray:
-  """Inverse of `rot6d` (Gram-Schmidt, so slightly non-orthogonal inputs such as float16 work)."""
-  a = six[..., :3] / np.linalg.norm(six[..., :3], axis=-1, keepdims=True)
-  b = six[..., 3:] - np.sum(a * six[..., 3:], axis=-1, keepdims=True) * a
-  b = b / np.linalg.norm(b, axis=-1, keepdims=True)
-  return np.stack([a, b, np.cross(a, b)], axis=-1)
-
-
-def yaw_of(rot: np.ndarray) -> np.ndarray:
-  """Heading angle of a frame: the direction of its x axis projected on the ground plane."""
-  return np.arctan2(rot[..., 1, 0], rot[..., 0, 0])
-
-
-def rot_z(yaw: np.ndarray) -> np.ndarray:
-  c, s = np.cos(yaw), np.sin(yaw)
-  zero, one = np.zeros_like(yaw), np.ones_like(yaw)
-  return np.stack(
-    [np.stack([c, -s, zero], -1), np.stack([s, c, zero], -1), np.stack([zero, zero, one], -1)], -2
-  )
-
-
-def in_frame(rot: np.ndarray, origin: np.ndarray, points: np.ndarray) -> np.ndarray:
-  """World points (T, ..., 3) in the frame (rot (T, 3, 3), origin (T, 3)): R^T (p - o)."""
-  extra = points.ndim - origin.ndim
-  o = origin.reshape(origin.shape[0], *([1] * extra), 3)
-  r = rot.reshape(rot.shape[0], *([1] * extra), 3, 3)
-  return np.einsum("...ba,...b->...a", r, points - o)
 
 
 # ----------------------------------------------------------------------------------------------

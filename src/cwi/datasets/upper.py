@@ -60,11 +60,9 @@ from cwi.datasets import (
   StackedClipsView,
   atomic_folder,
   base_motion,
-  in_frame,
   load_clip,
-  rot6d,
 )
-from cwi.motion.kinematics import wxyz_to_matrix
+from cwi.geometry import in_frame, rot6d, wxyz_to_matrix
 
 if TYPE_CHECKING:
   from cwi.robots.spec import RobotSpec

@@ -30,6 +30,7 @@ import numpy as np
 
 from cwi.deploy.commands import HAND_KEYPOINTS_SIZE, DeployCommand
 from cwi.deploy.policy_file import SENSOR_TERMS, V1_SENSOR_NOISE, ObservationTerm, PolicyFile
+from cwi.geometry import wxyz_to_matrix
 
 COMMAND_TERMS: tuple[str, ...] = ("hand_keypoints", "loco_command", "head_command")
 SUPPORTED_TERMS: tuple[str, ...] = (*SENSOR_TERMS, "last_action", *COMMAND_TERMS)
@@ -69,12 +70,6 @@ class Fifo:
     else:
       self._queue.append(x)
     return self._queue[0]
-
-
-def quat_to_mat(quat: np.ndarray) -> np.ndarray:
-  mat = np.empty(9)
-  mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=np.float64))
-  return mat.reshape(3, 3)
 
 
 class RobotIndex:
@@ -124,7 +119,7 @@ class RobotIndex:
     self.hand_offsets = np.asarray(offsets, dtype=np.float64).reshape(-1, 3, 3)
 
   def base_rot(self, data: mujoco.MjData) -> np.ndarray:
-    return quat_to_mat(data.xquat[self.base_body])
+    return wxyz_to_matrix(data.xquat[self.base_body])
 
   def hand_keypoints(self, data: mujoco.MjData) -> np.ndarray:
     """(18,) the hands' keypoint triples in the base frame (`cwi.env.mdp.hand_keypoints_b`)."""

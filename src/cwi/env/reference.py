@@ -117,7 +117,7 @@ def _read_rows(path: Path, start: int, stop: int):
 
 
 def rot6d_to_matrix_torch(six: torch.Tensor) -> torch.Tensor:
-  """6-D rotation (first two columns) to a matrix by Gram-Schmidt, as `cwi.datasets.rot6d_to_matrix`
+  """6-D rotation (first two columns) to a matrix by Gram-Schmidt, as `cwi.geometry.rot6d_to_matrix`
   does in numpy for the builders (tested equal)."""
   a = torch.nn.functional.normalize(six[..., :3], dim=-1)
   b = six[..., 3:] - (a * six[..., 3:]).sum(-1, keepdim=True) * a

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from cwi import geometry
+
 DEFAULT_SR_THRESHOLD = 0.5
 """m: an episode fails once its mean key-body distance reaches this (paper: 0.5 m)."""
 DEFAULT_DTW_WINDOW = 100
@@ -147,9 +149,8 @@ def position_error_mm(pos: Any, ref: Any, alive: Any) -> float:
 
 
 def rotation_angle(rot: Any, ref: Any) -> np.ndarray:
-  """Geodesic angle (rad) arccos(clip((tr(R_ref^T R) - 1) / 2, -1, 1)) over (..., 3, 3)."""
-  trace = np.einsum("...ij,...ij->...", _np(ref).astype(np.float64), _np(rot).astype(np.float64))
-  return np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0))
+  """Geodesic angle (rad) between rotations (..., 3, 3) (`cwi.geometry.rotation_angle`)."""
+  return geometry.rotation_angle(_np(rot), _np(ref))
 
 
 def rotation_error_rad(rot: Any, ref: Any, alive: Any) -> float:

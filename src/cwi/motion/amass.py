@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from cwi.geometry import matrix_to_wxyz
 from cwi.motion.human import (
   CANONICAL_JOINTS,
   FPS_RANGE,
@@ -48,7 +49,7 @@ from cwi.motion.human import (
   MotionFormatError,
   plausible_fps,
 )
-from cwi.motion.kinematics import chain_forward_kinematics, matrices_to_wxyz
+from cwi.motion.kinematics import chain_forward_kinematics
 
 if TYPE_CHECKING:
   import smplx
@@ -203,7 +204,7 @@ def read_amass(path: str | Path, body_models: str | Path | None = None) -> Human
     fps=fps,
     joint_names=names,
     positions=positions[:, index].astype(float),
-    rotations=matrices_to_wxyz(rotations[:, index] @ c.T),
+    rotations=matrix_to_wxyz(rotations[:, index] @ c.T),
     rest_positions=rest[index] @ c.T,
     source={
       "path": str(path),

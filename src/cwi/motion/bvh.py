@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from cwi.geometry import matrix_to_wxyz
 from cwi.motion.human import FPS_RANGE, MotionFormatError, plausible_frame_time
-from cwi.motion.kinematics import chain_forward_kinematics, matrices_to_wxyz
+from cwi.motion.kinematics import chain_forward_kinematics
 
 _ROTATION_CHANNELS = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
 _POSITION_CHANNELS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
@@ -74,7 +75,7 @@ class BvhClip:
   def forward_kinematics(self) -> tuple[np.ndarray, np.ndarray]:
     """Global joint positions (T, J, 3) in file units and global rotations (T, J, 4) wxyz."""
     pos, rot = self.forward_kinematics_matrices()
-    return pos, matrices_to_wxyz(rot)
+    return pos, matrix_to_wxyz(rot)
 
 
 _AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}

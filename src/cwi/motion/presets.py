@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from cwi.geometry import matrix_to_wxyz
 from cwi.motion.bvh import BvhClip
 from cwi.motion.human import (
   CANONICAL_JOINTS,
@@ -34,7 +35,6 @@ from cwi.motion.human import (
   HumanMotion,
   MotionFormatError,
 )
-from cwi.motion.kinematics import matrices_to_wxyz
 
 
 class UnknownSkeletonError(MotionFormatError):
@@ -392,7 +392,7 @@ def human_motion_from_bvh(clip: BvhClip, mapping: SkeletonMapping | None = None)
   positions = np.einsum("ab,tjb->tja", world, pos_file[:, index]) * scale
   rest = (rest_file[index] @ rest_frame.T) * scale
   global_rot = rot_file[:, index]
-  rotations = matrices_to_wxyz(world @ global_rot @ rest_frame.T)
+  rotations = matrix_to_wxyz(world @ global_rot @ rest_frame.T)
   return HumanMotion(
     fps=clip.fps,
     joint_names=tuple(names),

@@ -23,8 +23,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from cwi.geometry import axis_angle_matrix, matrix_to_wxyz, rot_x, rot_y, rot_z
 from cwi.motion.human import CANONICAL_JOINTS, SIDES, HumanMotion, canonical_parents
-from cwi.motion.kinematics import chain_forward_kinematics, matrices_to_wxyz
+from cwi.motion.kinematics import chain_forward_kinematics
 
 DEFAULT_HEIGHT_M = 1.70
 DEFAULT_FPS = 50.0
@@ -122,32 +123,6 @@ def human_skeleton(height_m: float = DEFAULT_HEIGHT_M) -> Skeleton:
 # Rotation and curve helpers (vectorised over frames)
 
 
-def _rx(a: np.ndarray | float) -> np.ndarray:
-  a = np.asarray(a, dtype=float)
-  c, s, o, z = np.cos(a), np.sin(a), np.ones_like(a), np.zeros_like(a)
-  return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
-
-
-def _ry(a: np.ndarray | float) -> np.ndarray:
-  a = np.asarray(a, dtype=float)
-  c, s, o, z = np.cos(a), np.sin(a), np.ones_like(a), np.zeros_like(a)
-  return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
-
-
-def _rz(a: np.ndarray | float) -> np.ndarray:
-  a = np.asarray(a, dtype=float)
-  c, s, o, z = np.cos(a), np.sin(a), np.ones_like(a), np.zeros_like(a)
-  return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
-
-
-def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-  """(T, 3, 3) rotations by `angle` (T,) about the fixed unit `axis` (3,) (Rodrigues)."""
-  x, y, z = axis
-  k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-  s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-  return np.eye(3) + s * k + (1.0 - c) * (k @ k)
-
-
 def _unit(v: np.ndarray) -> np.ndarray:
   return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
@@ -225,7 +200,7 @@ def _two_bone_ik(
   bend = math.pi - np.arccos(np.clip(cos_inner, -1.0, 1.0))
   # The same geometry in the upper bone's rest frame: the root-to-end line and, perpendicular to
   # it in the limb plane, the side the middle joint is on.
-  lower_dir = _axis_angle(hinge, bend) @ rest_dir
+  lower_dir = axis_angle_matrix(hinge, bend) @ rest_dir
   local_line = _unit(upper_len * rest_dir + lower_len * lower_dir)
   local_side = _unit(np.cross(local_line, hinge))
   local_frame = np.stack([local_line, local_side, np.cross(local_line, local_side)], axis=-1)
@@ -261,7 +236,7 @@ def _pose_leg(
     sk.bone(hip, knee),
     sk.bone(knee, ankle),
   )
-  knee_local = _axis_angle(_KNEE_AXIS, bend)
+  knee_local = axis_angle_matrix(_KNEE_AXIS, bend)
   pelvis_rot = rotations[:, sk.index("pelvis")]
   rig.set(hip, np.swapaxes(pelvis_rot, -1, -2) @ upper)
   rig.set(knee, knee_local)
@@ -292,7 +267,7 @@ def _pose_arm(
   )
   collar_rot = rotations[:, sk.index(f"{side}_collar")]
   rig.set(shoulder, np.swapaxes(collar_rot, -1, -2) @ upper)
-  rig.set(elbow, _axis_angle(_ELBOW_AXIS[side], bend))
+  rig.set(elbow, axis_angle_matrix(_ELBOW_AXIS[side], bend))
   rig.set(wrist, wrist_local)
 
 
@@ -302,8 +277,8 @@ def _hanging_arm(
   """Local shoulder and elbow rotations of an arm hanging ~6° out from the body, flexed forward
   by `flexion` (rad, about the chest's lateral axis) with elbow bend `elbow` (rad)."""
   sign = _SIDE_SIGN[side]
-  shoulder = _ry(-flexion) @ _rx(-sign * math.radians(84.0))
-  return shoulder, _axis_angle(_ELBOW_AXIS[side], elbow)
+  shoulder = rot_y(-flexion) @ rot_x(-sign * math.radians(84.0))
+  return shoulder, axis_angle_matrix(_ELBOW_AXIS[side], elbow)
 
 
 def _finish(rig: _Rig, fps: float, source: dict[str, str | float | int]) -> HumanMotion:
@@ -313,7 +288,7 @@ def _finish(rig: _Rig, fps: float, source: dict[str, str | float | int]) -> Huma
     fps=float(fps),
     joint_names=sk.joint_names,
     positions=positions,
-    rotations=matrices_to_wxyz(rotations),
+    rotations=matrix_to_wxyz(rotations),
     rest_positions=sk.rest_positions.copy(),
     source=source,
   ).validate()
@@ -478,7 +453,9 @@ def walk(
   pelvic_list = math.radians(4.0) * min(speed, 1.0) * np.sin(2 * math.pi * (u_left - 0.05))
   turn_lean = -0.5 * math.atan(speed_mps * yaw_rate / _GRAVITY)
   pelvis_rot = (
-    _rz(heading + pelvic_yaw) @ _ry(np.full_like(t, 0.6 * lean)) @ _rx(pelvic_list + turn_lean)
+    rot_z(heading + pelvic_yaw)
+    @ rot_y(np.full_like(t, 0.6 * lean))
+    @ rot_x(pelvic_list + turn_lean)
   )
   rig.set("pelvis", pelvis_rot)
   sway = sway_gain * 0.025 * scale * np.sin(2 * math.pi * (u_left - 0.05))
@@ -487,12 +464,14 @@ def walk(
 
   # Torso counter-rotates against the pelvis and keeps the head level and facing the heading.
   rig.set(
-    "spine", _rz(-0.6 * pelvic_yaw) @ _ry(np.full_like(t, 0.2 * lean)) @ _rx(-0.5 * pelvic_list)
+    "spine",
+    rot_z(-0.6 * pelvic_yaw) @ rot_y(np.full_like(t, 0.2 * lean)) @ rot_x(-0.5 * pelvic_list),
   )
   rig.set(
-    "chest", _rz(-0.8 * pelvic_yaw) @ _ry(np.full_like(t, 0.2 * lean)) @ _rx(-0.5 * pelvic_list)
+    "chest",
+    rot_z(-0.8 * pelvic_yaw) @ rot_y(np.full_like(t, 0.2 * lean)) @ rot_x(-0.5 * pelvic_list),
   )
-  rig.set("neck", _rz(0.4 * pelvic_yaw) @ _ry(np.full_like(t, -0.7 * lean)) @ _rx(-turn_lean))
+  rig.set("neck", rot_z(0.4 * pelvic_yaw) @ rot_y(np.full_like(t, -0.7 * lean)) @ rot_x(-turn_lean))
 
   # Arms swing opposite to the legs: the right arm is forward when the left foot lands.
   amplitude = arm_gain * float(np.clip(0.22 * speed_mps, -0.3, 0.3))
@@ -512,7 +491,7 @@ def walk(
     left_ref = np.stack([-np.sin(heading_ref), np.cos(heading_ref)], axis=-1)
     yaws = heading_ref + sign * toe_out
     ankle_xy = ground_ref + sign * half_width * left_ref
-    toe_xy = ankle_xy + (_rz(yaws) @ toe_offset)[:, :2]
+    toe_xy = ankle_xy + (rot_z(yaws) @ toe_offset)[:, :2]
     toe, yaw, pitch = _foot_track(
       t,
       touchdowns,
@@ -523,8 +502,8 @@ def walk(
       clearance,
       math.radians(50.0) * forwardness,
     )
-    foot_rot = _rz(yaw) @ _ry(pitch)
-    feet[side] = (toe - foot_rot @ toe_offset, foot_rot, _rz(yaw))
+    foot_rot = rot_z(yaw) @ rot_y(pitch)
+    feet[side] = (toe - foot_rot @ toe_offset, foot_rot, rot_z(yaw))
 
   # Pelvis height: a nominal bob (highest in mid-stance), lowered smoothly wherever a leg could
   # not otherwise reach its ankle target, so the IK lands every planted foot exactly.
@@ -577,7 +556,7 @@ def _standing_feet(
     sign = _SIDE_SIGN[side]
     ankle = sk.rest(f"{side}_ankle").copy()
     ankle[1] = sign * half_width
-    rot = _rz(np.full(num_frames, sign * toe_out))
+    rot = rot_z(np.full(num_frames, sign * toe_out))
     feet[side] = (np.tile(ankle, (num_frames, 1)), rot, rot)
   return feet
 
@@ -630,7 +609,7 @@ def squat(
   hip_offset = sk.rest("left_hip") - sk.rest("pelvis")
   pitch = np.zeros_like(t)
   for _ in range(3):
-    hip_z = pelvis_z + (_ry(pitch) @ hip_offset)[:, 2] - sk.rest("left_ankle")[2]
+    hip_z = pelvis_z + (rot_y(pitch) @ hip_offset)[:, 2] - sk.rest("left_ankle")[2]
     in_plane = np.sqrt(hip_z**2 + spread**2)
     lo, hi = np.zeros_like(t), np.full_like(t, math.radians(120.0))
     for _ in range(50):
@@ -641,15 +620,15 @@ def squat(
     pitch = 0.5 * lean_gain * phi
   hip_x = shank * np.sin(shank_share * phi) - thigh * np.sin(phi)
   rig = _Rig(sk, len(t))
-  pelvis_rot = _ry(pitch)
+  pelvis_rot = rot_y(pitch)
   rig.set("pelvis", pelvis_rot)
   rig.root[:, 0] = sk.rest("left_ankle")[0] + hip_x - (pelvis_rot @ hip_offset)[:, 0]
   rig.root[:, 1] = 0.0
   rig.root[:, 2] = pelvis_z
   torso = 0.25 * lean_gain * phi
-  rig.set("spine", _ry(torso))
-  rig.set("chest", _ry(torso))
-  rig.set("neck", _ry(-0.8 * lean_gain * phi))  # keep the gaze forward
+  rig.set("spine", rot_y(torso))
+  rig.set("chest", rot_y(torso))
+  rig.set("neck", rot_y(-0.8 * lean_gain * phi))  # keep the gaze forward
   # Arms: from hanging toward horizontal-forward in the world as the squat deepens.
   depth_share = drop / depth_m
   flexion = reach * depth_share * (0.5 * math.pi + 2 * torso + pitch) + 0.05
@@ -851,16 +830,17 @@ def upper_body(
   half_width = sk.rest("left_hip")[1]
   rig.root[:, 1] = shift
   rig.root[:, 2] = sk.rest("pelvis")[2] - _standing_drop(sk, half_width + 0.012 * scale)
-  rig.set("pelvis", _rz(slow(0.04, 0.05, 0.15)) @ _rx(-1.5 * shift / sk.height_m))
+  rig.set("pelvis", rot_z(slow(0.04, 0.05, 0.15)) @ rot_x(-1.5 * shift / sk.height_m))
   torso = channels.torso
   breathing = slow(0.01, 0.2, 0.3)
-  rig.set("spine", _rz(0.5 * torso[:, 0]) @ _ry(0.5 * torso[:, 1]) @ _rx(0.5 * torso[:, 2]))
+  rig.set("spine", rot_z(0.5 * torso[:, 0]) @ rot_y(0.5 * torso[:, 1]) @ rot_x(0.5 * torso[:, 2]))
   rig.set(
-    "chest", _rz(0.5 * torso[:, 0]) @ _ry(0.5 * torso[:, 1] + breathing) @ _rx(0.5 * torso[:, 2])
+    "chest",
+    rot_z(0.5 * torso[:, 0]) @ rot_y(0.5 * torso[:, 1] + breathing) @ rot_x(0.5 * torso[:, 2]),
   )
   head_yaw = channels.head[:, 0] + slow(0.1, 0.05, 0.2)
   head_pitch = channels.head[:, 1] + slow(0.05, 0.05, 0.2) - 0.6 * torso[:, 1]
-  rig.set("neck", _rz(head_yaw) @ _ry(head_pitch) @ _rx(-0.5 * torso[:, 2]))
+  rig.set("neck", rot_z(head_yaw) @ rot_y(head_pitch) @ rot_x(-0.5 * torso[:, 2]))
 
   positions, rotations = rig.fk()
   for side in SIDES:
@@ -880,7 +860,7 @@ def upper_body(
     wrist = shoulder + np.einsum("tab,tb->ta", collar_rot, offset)
     flex, deviation = channels.wrist_angles[side].T
     _pose_arm(
-      rig, rotations, positions, side, wrist, pole, _rx(-sign * flex) @ _rz(-sign * deviation)
+      rig, rotations, positions, side, wrist, pole, rot_x(-sign * flex) @ rot_z(-sign * deviation)
     )
   for side, (ankle, foot_rot, toe_rot) in _standing_feet(
     sk, half_width, math.radians(rng.uniform(3.0, 8.0)), len(t)

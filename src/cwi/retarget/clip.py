@@ -19,8 +19,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cwi.files import write_file_atomic
+from cwi.geometry import matrix_to_wxyz
 from cwi.motion.human import MotionFormatError
-from cwi.motion.kinematics import matrices_to_wxyz
 
 CLIP_FORMAT_VERSION = 1
 MJLAB_KEYS = (
@@ -77,7 +77,7 @@ class RobotClip:
       "joint_pos": self.joint_pos.astype(f32),
       "joint_vel": self.joint_vel().astype(f32),
       "body_pos_w": self.body_pos_w.astype(f32),
-      "body_quat_w": matrices_to_wxyz(self.body_rot_w).astype(f32),
+      "body_quat_w": matrix_to_wxyz(self.body_rot_w).astype(f32),
       "body_lin_vel_w": self.body_lin_vel_w().astype(f32),
       "body_ang_vel_w": self.body_ang_vel_w().astype(f32),
       "joint_names": np.array(self.joint_names),

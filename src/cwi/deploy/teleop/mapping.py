@@ -43,6 +43,7 @@ import numpy as np
 
 from cwi.deploy.commands import HAND_KEYPOINTS_SIZE
 from cwi.deploy.teleop.messages import Controller, XrFrame
+from cwi.geometry import matrix_to_wxyz, rot_y, wxyz_to_matrix, wxyz_to_xyzw, xyzw_to_wxyz
 
 if TYPE_CHECKING:
   from cwi.robots.spec import RobotSpec
@@ -78,31 +79,17 @@ class CalibrationError(ValueError):
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
   """(3, 3) rotation of a unit quaternion in WebXR's (x, y, z, w) order."""
-  x, y, z, w = (float(v) for v in quat)
-  return np.array(
-    [
-      [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
-  )
+  return wxyz_to_matrix(xyzw_to_wxyz(np.asarray(quat, dtype=np.float64).reshape(4)))
 
 
 def quat_from_matrix(rot: np.ndarray) -> np.ndarray:
   """(x, y, z, w) of a rotation matrix (for tests and the page's scripted trajectory)."""
-  m = np.asarray(rot, dtype=float)
-  w = math.sqrt(max(0.0, 1.0 + m[0, 0] + m[1, 1] + m[2, 2])) / 2.0
-  x = math.copysign(math.sqrt(max(0.0, 1.0 + m[0, 0] - m[1, 1] - m[2, 2])) / 2.0, m[2, 1] - m[1, 2])
-  y = math.copysign(math.sqrt(max(0.0, 1.0 - m[0, 0] + m[1, 1] - m[2, 2])) / 2.0, m[0, 2] - m[2, 0])
-  z = math.copysign(math.sqrt(max(0.0, 1.0 - m[0, 0] - m[1, 1] + m[2, 2])) / 2.0, m[1, 0] - m[0, 1])
-  q = np.array([x, y, z, w])
-  return q / np.linalg.norm(q)
+  return wxyz_to_xyzw(matrix_to_wxyz(np.asarray(rot, dtype=np.float64)))
 
 
 def rot_up(angle: float) -> np.ndarray:
   """WebXR rotation by `angle` about the vertical (+y): positive turns -z (forward) to -x (left)."""
-  c, s = math.cos(angle), math.sin(angle)
-  return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+  return rot_y(angle)
 
 
 def yaw_pitch(rot: np.ndarray) -> tuple[float, float]:
