@@ -3,6 +3,7 @@ test process has imported it before)."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -56,3 +57,24 @@ def test_the_cli_imports_neither_torch_nor_mjlab() -> None:
     "print(sorted(m for m in ('mjlab', 'torch', 'warp') if m in sys.modules))"
   )
   assert out.splitlines()[-1] == "[]"
+
+
+def test_warp_is_quiet_by_default_and_verbose_on_request() -> None:
+  """cwi sets MJLAB_WARP_QUIET unless --verbose; importing mjlab then lowers Warp's log level (its
+  kernel load / compile lines), as mjlab's flag means."""
+  code = (
+    "import os, sys\nfrom cwi.cli import quiet_by_default\n"
+    "argv = quiet_by_default(sys.argv[1:])\n"
+    "import mjlab, warp\n"
+    "print(argv, os.environ['MJLAB_WARP_QUIET'], warp.config.log_level <= warp.LOG_INFO)"
+  )
+  for args, expected in (([], "[] 1 False"), (["train", "--verbose"], "['train'] 0 True")):
+    done = subprocess.run(
+      [sys.executable, "-W", "ignore", "-c", code, *args],
+      capture_output=True,
+      text=True,
+      timeout=300,
+      env={k: v for k, v in os.environ.items() if k != "MJLAB_WARP_QUIET"},
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == expected

@@ -10,7 +10,22 @@ imports `cwi.env.tasks` itself (which registers), once the import under way has 
 
 from __future__ import annotations
 
+import os
 import sys
+
+
+def _quiet_warp() -> None:
+  """mjlab's MJLAB_WARP_QUIET sets `warp.config.quiet`, which this Warp no longer reads (its kernel
+  load / compile lines follow `warp.config.log_level`); honour the flag there too. `cwi` sets it
+  unless `--verbose`."""
+  if os.environ.get("MJLAB_WARP_QUIET", "0").lower() in ("1", "true", "yes"):
+    import warp
+
+    if hasattr(warp, "LOG_WARNING"):
+      warp.config.log_level = warp.LOG_WARNING
+
+
+_quiet_warp()
 
 
 def _cwi_module_initialising() -> bool:
