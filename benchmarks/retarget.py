@@ -5,11 +5,19 @@ counted, file writing excluded) for one process on the issue's five reference cl
 whole 16-clip set through the batch runner with one worker per core. The reference ("the peer to
 beat") is GMR's figure on the same five clips measured on this machine and quoted in issue 3:
 208 frames/s in one process; it is not re-run here (GMR is not a dependency).
+
+`--clips DIR` instead measures smoothness and ground contact of clips already written (e.g. by
+`cwi retarget` of two code versions, to compare them): per clip max and p95 |joint acceleration|
+(and where the max is: which joint, how far from a stance switch), the largest frame-to-frame
+vertical jump of the ankle targets at stance switches (within a frame of one) and anywhere, and
+the true lowest point of the feet's collision geometry (`robot_points.FootGeometry`) with the
+share of foot frames below the ground.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import tempfile
 import time
@@ -74,12 +82,85 @@ def batch(data: Path, robot: str, workers: int) -> None:
   )
 
 
+def clip_quality(clip_dir: Path, robot: str) -> dict[str, dict[str, float]]:
+  """Smoothness and ground figures of every RobotClip under `clip_dir` (see the module doc)."""
+  import numpy as np
+
+  from cwi.geometry import wxyz_to_matrix
+  from cwi.motion.human import SIDES
+  from cwi.retarget.clip import load_clip_arrays
+  from cwi.retarget.robot_points import KEY_POINT_ROLES, RobotPoints
+  from cwi.robots import get_robot
+
+  points = RobotPoints(get_robot(robot))
+  ankles = [KEY_POINT_ROLES.index(f"{s}_ankle") for s in SIDES]
+  out: dict[str, dict[str, float]] = {}
+  print(f"\n{robot}: clips in {clip_dir}")
+  print(
+    f"{'clip':<6} {'acc max':>8} {'acc p95':>7} {'at switch':>9} {'max joint':>26} "
+    f"{'to switch':>9} "
+    f"{'ankle dz mm':>11} {'(any)':>6} {'foot min mm':>11} {'below %':>7}"
+  )
+  for path in sorted(clip_dir.rglob("*.npz")):
+    clip = load_clip_arrays(path)
+    fps = float(clip["fps"])
+    q = clip["joint_pos"].astype(np.float64)
+    acc = np.abs(np.diff(q, n=2, axis=0)) * fps**2
+    frame, joint = np.unravel_index(np.argmax(acc), acc.shape)
+    contact = clip["contact"]
+    switches = np.flatnonzero((np.diff(contact.astype(int), axis=0) != 0).any(axis=1))
+    # acc[i] is centred on frame i + 1; a switch at i is between frames i and i + 1.
+    to_switch = int(np.abs(switches - frame).min()) if len(switches) else -1
+    # Vertical only: the human foot is nearly still at a switch, while a swing ankle moves by
+    # several centimetres per frame horizontally anyway.
+    # The largest acceleration within two frames of a switch (acc[i] is centred on frame i + 1).
+    at_switch = np.zeros(len(acc), dtype=bool)
+    for d in range(-2, 2):
+      at_switch[np.clip(switches + d, 0, len(acc) - 1)] = True
+    target_z = clip["target_points"][:, ankles, 2].astype(np.float64)
+    jump = np.abs(np.diff(target_z, axis=0))
+    near = np.zeros(len(jump), dtype=bool)
+    for d in (-1, 0, 1):
+      near[np.clip(switches + d, 0, len(jump) - 1)] = True
+    body_pos = clip["body_pos_w"].astype(np.float64)
+    body_rot = wxyz_to_matrix(clip["body_quat_w"].astype(np.float64))
+    lowest = points.lowest_foot_points(body_pos, body_rot)[..., 2]
+    row = {
+      "acc_max": float(acc.max()),
+      "acc_p95": float(np.percentile(acc, 95)),
+      "acc_max_at_switch": float(acc[at_switch].max()) if at_switch.any() else 0.0,
+      "acc_max_joint": str(clip["joint_names"][joint]),
+      "acc_max_frames_to_switch": to_switch,
+      "ankle_target_jump_at_switch_mm": float(jump[near].max() * 1000.0) if near.any() else 0.0,
+      "ankle_target_jump_mm": float(jump.max() * 1000.0),
+      "foot_geometry_min_mm": float(lowest.min() * 1000.0),
+      "foot_frames_below_ground": float((lowest < -1e-6).mean()),
+    }
+    out[path.stem] = row
+    print(
+      f"{path.stem:<6} {row['acc_max']:>8.0f} {row['acc_p95']:>7.1f} "
+      f"{row['acc_max_at_switch']:>9.0f} "
+      f"{row['acc_max_joint']:>26} "
+      f"{to_switch:>9} {row['ankle_target_jump_at_switch_mm']:>11.1f} "
+      f"{row['ankle_target_jump_mm']:>6.1f} "
+      f"{row['foot_geometry_min_mm']:>11.2f} {100 * row['foot_frames_below_ground']:>7.1f}"
+    )
+  return out
+
+
 def main() -> None:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
   parser.add_argument("--robots", nargs="+", default=["g1", "oli"])
   parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+  parser.add_argument("--clips", type=Path, help="measure the clips under DIR/<robot>/ instead")
+  parser.add_argument("--json", type=Path, help="with --clips: also write the figures here")
   args = parser.parse_args()
+  if args.clips is not None:
+    figures = {robot: clip_quality(args.clips / robot, robot) for robot in args.robots}
+    if args.json is not None:
+      args.json.write_text(json.dumps(figures, indent=1))
+    return
   if not args.data.is_dir():
     raise SystemExit(f"{args.data}: no such folder (the shared CMU clips)")
   for robot in args.robots:

@@ -2,8 +2,9 @@
 
 Unknowns per frame: base position, base orientation (world-frame rotation increments) and the
 joint angles. Residuals per frame: key-point positions, hand orientations, sole-corner heights in
-stance (and below the ground at any time), the foot's heading, the base orientation (towards the
-human pelvis), a weak pull to q0. Residuals across frames: velocity and acceleration of every
+stance, the height of the true lowest point of each foot's collision geometry where it is below
+the ground, the foot's heading, the base orientation (towards the human pelvis), a weak pull to
+q0. Residuals across frames: velocity and acceleration of every
 unknown (explicit temporal smoothness) and the sole's horizontal motion between two stance frames
 (skating). The Gauss-Newton matrix is block
 pentadiagonal; it is solved exactly by a banded Cholesky factorisation (scipy/LAPACK), so one step
@@ -117,19 +118,24 @@ class Retargeter:
     self.joint_body = kin.joint_body.numpy()
     self.joint_axis = kin.joint_axis.numpy()
     self.joint_anchor = kin.joint_anchor.numpy()
-    # Points: key points, then 4 sole corners per foot, then the toe-front midpoint per foot.
+    # Points: key points, then 4 sole corners per foot, then the toe-front midpoint per foot,
+    # then the lowest point of each foot's collision geometry (not fixed on the foot: `_evaluate`
+    # places it at every pose).
     bodies = [p.body for p in robot.key_points]
     offsets = [p.offset for p in robot.key_points]
     for side in range(2):
       bodies += [robot.foot_bodies[side]] * 5
       corners = robot.sole_corners[side]
       offsets += [*corners, corners[2:].mean(axis=0)]
+    bodies += list(robot.foot_bodies)
+    offsets += [np.zeros(3)] * 2
     self.point_body = np.array(bodies)
     self.point_offset = np.array(offsets)
     self.pair_point, self.pair_joint = np.nonzero(self.mask[self.point_body])
     self.num_key = len(robot.key_points)
     self.corner_index = np.array([[self.num_key + 5 * s + c for c in range(4)] for s in range(2)])
     self.toe_index = np.array([self.num_key + 5 * s + 4 for s in range(2)])
+    self.lowest_index = np.array([self.num_key + 10, self.num_key + 11])
     ankles = [KEY_POINT_ROLES.index(f"{s}_ankle") for s in SIDES]
     self.ankle_index = np.array(ankles)
     rest = robot.rest_points
@@ -158,6 +164,10 @@ class Retargeter:
     points = body_pos[:, self.point_body] + np.einsum(
       "tpij,pj->tpi", body_rot[:, self.point_body], self.point_offset
     )
+    # The lowest point moves over the geometry as the foot turns, but the height of the lowest
+    # point changes with the pose exactly as that of the material point now lowest (envelope
+    # theorem): the point Jacobian of the foot body at this point is the right one.
+    points[:, self.lowest_index] = self.robot.lowest_foot_points(body_pos, body_rot)
     axes = np.einsum("tjab,jb->tja", body_rot[:, self.joint_body], self.joint_axis)
     anchors = body_pos[:, self.joint_body] + np.einsum(
       "tjab,jb->tja", body_rot[:, self.joint_body], self.joint_anchor
@@ -209,8 +219,9 @@ class Retargeter:
     _, body_rot, points, axes, anchors = self._evaluate(root_pos, root_rot, q)
     jac = self._point_jacobian(points, root_pos, axes, anchors)
     t, n, k = len(q), self.n, self.num_key
-    # Rows: key points (3 k), hand orientations (6), sole corners (8), foot heading (4).
-    rows = 3 * k + 6 + 8 + 4
+    # Rows: key points (3 k), hand orientations (6), sole corners (8), foot heading (4), lowest
+    # points of the feet (2).
+    rows = 3 * k + 6 + 8 + 4 + 2
     r = np.empty((t, rows + n))
     jr = np.empty((t, rows, n))
     # Key points.
@@ -232,7 +243,8 @@ class Retargeter:
     hand_jac[..., 6:] = (axes[:, None] * self.mask[hands][None, :, :, None]).transpose(0, 1, 3, 2)
     hand_jac *= hand_w[..., None]
     r[:, 3 * k : 3 * k + 6] = (hand_w * err).reshape(t, -1)
-    # Sole corners: on the ground in stance, never below it.
+    # Sole corners: on the ground in stance (the sole flat). Below the ground they take the stiff
+    # weight too (for a flat foot they are the lowest points of its geometry).
     c0 = 3 * k + 6
     corner_z = points[:, self.corner_index, 2]
     contact = targets.contact[:, :, None]
@@ -246,9 +258,15 @@ class Retargeter:
     toe_target = ankle_xy + self.toe_reach[None, :, None] * targets.toe_directions
     known = (np.abs(targets.toe_directions).sum(-1, keepdims=True) > 0) * w.foot_heading
     toe_xy = points[:, self.toe_index, :2]
-    r[:, c0 + 8 : rows] = (known * (toe_target - toe_xy)).reshape(t, -1)
+    r[:, c0 + 8 : c0 + 12] = (known * (toe_target - toe_xy)).reshape(t, -1)
     toe_jac = jac[:, self.toe_index, :2] - jac[:, self.ankle_index, :2]
-    jr[:, c0 + 8 : rows] = (known[..., None] * toe_jac).reshape(t, -1, n)
+    jr[:, c0 + 8 : c0 + 12] = (known[..., None] * toe_jac).reshape(t, -1, n)
+    # Ground: the true lowest point of each foot's geometry (a tilted capsule or box edge reaches
+    # below the sole rectangle) never below z = 0.
+    lowest_z = points[:, self.lowest_index, 2]
+    gw = np.where(lowest_z < 0.0, penetration, 0.0)
+    r[:, c0 + 12 : rows] = gw * -lowest_z
+    jr[:, c0 + 12 : rows] = gw[..., None] * jac[:, self.lowest_index, 2]
     # Terms whose Jacobian is a weighted identity go straight onto the diagonal (`diag_weight`):
     # the base orientation towards the human pelvis, and a weak prior towards q0 (joints the
     # targets leave free, e.g. the head, stay neutral).
@@ -429,12 +447,12 @@ class Retargeter:
     """Raise the base by a smooth envelope of what the soles still sink below the ground.
 
     The penetration penalty leaves millimetres where key points pull a foot down; this makes
-    "no sole corner below z = 0" exact without a kink: a max-filter then a box filter of the same
-    width never drops below the per-frame depth.
+    "no foot geometry below z = 0" exact without a kink: a max-filter then a box filter of the
+    same width never drops below the per-frame depth.
     """
     root_pos, root_rot, q = state
     _, _, points, _, _ = self._evaluate(root_pos, root_rot, q)
-    depth = np.maximum(0.0, -points[:, self.corner_index, 2].min(axis=(1, 2)))
+    depth = np.maximum(0.0, -points[:, self.lowest_index, 2].min(axis=1))
     if not depth.any():
       return root_pos
     width = 2 * LIFT_HALF_WIDTH_FRAMES + 1

@@ -10,7 +10,9 @@ legs); the shoulder centre hangs from it along the human's trunk, scaled by the 
 Ground alignment: a smooth vertical shift, interpolated through the stance frames, puts the target
 ankles in flat-foot stance at the robot's ankle height above its sole (captures drift in height by
 centimetres). Stance ("contact") frames are where a foot is nearly still and near the lowest
-height the feet reach within about a second.
+height the feet reach within about a second. Stance ankles are put at the robot's stance height by
+a per-foot correction interpolated between stance frames, so the ankle targets have no step where
+a stance label switches.
 """
 
 from __future__ import annotations
@@ -174,11 +176,22 @@ def build_targets(human: HumanMotion, robot: RobotPoints) -> Targets:
     ground = np.full(h.num_frames, np.percentile(ankles[..., 2], 2))
   shift = stance_height - ground
   points = points + shift[:, None, None] * np.array([0.0, 0.0, 1.0])
-  # An ankle below its stance height can only be reached by pushing the sole into the ground,
-  # and a stance ankle above it would contradict the sole-on-ground term: both are set to it.
+  # A stance ankle is put at the stance height (else the sole-on-ground term fights it), by a
+  # per-foot vertical correction known at the stance frames and interpolated between them, so the
+  # swing targets join the stance ones without a step (setting stance frames alone dropped an
+  # ankle by up to 3 cm in one frame where the capture's two feet stand at different heights).
+  # An ankle below its stance height can only be reached by pushing the sole into the ground: it
+  # is raised to it.
   ankle_cols = [KEY_POINT_ROLES.index(f"{s}_ankle") for s in SIDES]
-  ankle_z = np.maximum(points[:, ankle_cols, 2], stance_height)
-  points[:, ankle_cols, 2] = np.where(contact, stance_height, ankle_z)
+  ankle_z = points[:, ankle_cols, 2]
+  correction = np.zeros_like(ankle_z)
+  for side in range(2):
+    on = np.flatnonzero(contact[:, side])
+    if len(on):
+      correction[:, side] = np.interp(
+        np.arange(h.num_frames), on, stance_height - ankle_z[on, side]
+      )
+  points[:, ankle_cols, 2] = np.maximum(ankle_z + correction, stance_height)
 
   hand_frames = np.empty((h.num_frames, 2, 3, 3))
   for i, s in enumerate(SIDES):
