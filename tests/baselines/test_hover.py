@@ -73,7 +73,9 @@ def test_teacher_tracks_the_clip_whole_body_in_its_clip_episodes(student_env) ->
   assert teacher_terms == [*plain, hover.LOWER_REFERENCE_TERM, hover.REFERENCE_GOAL_TERM]
   # Leg tracking: the upper DoF term's form and weight, in the loco group, in clip episodes.
   term = env.reward_manager.get_term_cfg(hover.LOWER_DOF_TERM)
-  assert term.weight == 2.0 and term_groups([hover.LOWER_DOF_TERM]) == {"lower_dof_pos": "loco"}
+  assert term.weight == 2.0 and term_groups({hover.LOWER_DOF_TERM: term}) == {
+    "lower_dof_pos": "loco"
+  }
   q = env.scene["robot"].data.joint_pos[:, term.params["asset_cfg"].joint_ids]
   err = ((q - upper.ref["lower_joint_pos"]) ** 2).sum(-1)
   got = hover.lower_dof_pos_term(env, term.params["asset_cfg"])

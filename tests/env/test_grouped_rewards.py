@@ -18,14 +18,23 @@ def env(oli_teacher_env):
   return oli_teacher_env
 
 
-def test_term_groups_names_the_term_without_a_group() -> None:
-  assert term_groups(["lin_vel_xy", "tri_keypoint_pos", "action_rate_upper"]) == {
-    "lin_vel_xy": "loco",
-    "tri_keypoint_pos": "upper",
-    "action_rate_upper": "upper",
-  }
-  with pytest.raises(KeyError, match="'foot_slip'"):
-    term_groups(["lin_vel_xy", "foot_slip"])
+def test_each_term_declares_its_group_and_an_ungrouped_term_is_named() -> None:
+  """The group lives with the term's cfg (a baseline declares its own where it adds it)."""
+  from mjlab.managers.reward_manager import RewardTermCfg
+
+  from cwi.env.cfg import make_env_cfg
+  from cwi.env.grouped import GroupedRewardTermCfg
+
+  rewards = make_env_cfg("oli", "teacher", num_envs=1).rewards
+  groups = term_groups(rewards)
+  assert groups["lin_vel_xy"] == "loco" and groups["tri_keypoint_pos"] == "upper"
+  assert groups["action_rate_upper"] == "upper" and groups["flat_orientation"] == "loco"
+  assert set(groups.values()) == {"loco", "upper"}  # style is the discriminators'
+  plain = RewardTermCfg(func=lambda env: 0.0, weight=1.0)
+  with pytest.raises(KeyError, match="'foot_slip' has no group"):
+    term_groups({**rewards, "foot_slip": plain})
+  with pytest.raises(ValueError, match="'feet' is not one of"):
+    GroupedRewardTermCfg(func=lambda env: 0.0, weight=1.0, group="feet")
 
 
 def test_group_columns_split_the_scalar_reward(env: CwiRlEnv) -> None:

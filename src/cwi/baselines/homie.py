@@ -57,7 +57,6 @@ from typing import TYPE_CHECKING, Any
 import torch
 from mjlab.managers.action_manager import ActionTerm, ActionTermCfg
 from mjlab.managers.curriculum_manager import CurriculumTermCfg
-from mjlab.managers.reward_manager import RewardTermCfg
 from mjlab.managers.scene_entity_config import SceneEntityCfg
 
 from cwi.baselines.symmetry import MIRROR_AUGMENTATION
@@ -69,6 +68,7 @@ from cwi.env.commands import (
   UpperReferenceCommand,
   UpperReferenceCommandCfg,
 )
+from cwi.env.grouped import GroupedRewardTermCfg
 from cwi.env.random_reference import RandomUpperTargets
 from cwi.env.randomization import HAND_PAYLOAD_KG, hand_payload_event
 from cwi.robots import get_robot
@@ -78,7 +78,7 @@ if TYPE_CHECKING:
 
 UPPER_PD_ACTION = "upper_pd"
 KNEE_HEIGHT_TERM = "homie_knee_height"
-"""Its reward group (loco) is in `cwi.env.grouped.REGULARIZER_GROUPS`."""
+"""A locomotion-group term (declared where it is added, below)."""
 KNEE_HEIGHT_WEIGHT = -0.75
 """HOMIE's `deviation_knee_joint` weight."""
 FORCED_SQUAT_SHARE = 1.0 / 3.0
@@ -303,9 +303,10 @@ def configure_env(env_cfg: ManagerBasedRlEnvCfg, stage: str, training: bool) -> 
   use_curriculum_targets(env_cfg)
   env_cfg.commands[LOCO_COMMAND].forced_squat_share = FORCED_SQUAT_SHARE
   knees = tuple(j for j in spec.lower_joints if "knee" in j)
-  env_cfg.rewards[KNEE_HEIGHT_TERM] = RewardTermCfg(
+  env_cfg.rewards[KNEE_HEIGHT_TERM] = GroupedRewardTermCfg(
     func=knee_height_coupling,
     weight=KNEE_HEIGHT_WEIGHT,
+    group="loco",
     params={"asset_cfg": SceneEntityCfg("robot", joint_names=knees, preserve_order=True)},
   )
   # Physics randomisation is on when the run has startup DR events (`cwi train` without

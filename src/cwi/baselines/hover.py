@@ -47,7 +47,6 @@ from typing import TYPE_CHECKING
 
 import torch
 from mjlab.managers.observation_manager import ObservationTermCfg
-from mjlab.managers.reward_manager import RewardTermCfg
 from mjlab.managers.scene_entity_config import SceneEntityCfg
 
 from cwi.env import rewards as cwi_rewards
@@ -58,6 +57,7 @@ from cwi.env.commands import (
   LocomotionCommand,
   UpperReferenceCommand,
 )
+from cwi.env.grouped import GroupedRewardTermCfg
 from cwi.env.masks import MASK_COMMAND, CommandMask, CommandMaskCfg
 from cwi.robots import get_robot
 
@@ -147,9 +147,10 @@ def configure_env(env_cfg: ManagerBasedRlEnvCfg, stage: str, training: bool) -> 
     terms[LOWER_REFERENCE_TERM] = ObservationTermCfg(func=lower_joint_reference)
     terms[REFERENCE_GOAL_TERM] = ObservationTermCfg(func=reference_goal)
   weight = {t.name: t.weight for t in cwi_rewards.PAPER_REWARD_TERMS}["upper_dof_pos"]
-  env_cfg.rewards[LOWER_DOF_TERM] = RewardTermCfg(
+  env_cfg.rewards[LOWER_DOF_TERM] = GroupedRewardTermCfg(
     func=lower_dof_pos_term,
     weight=weight,
+    group="loco",
     params={
       "asset_cfg": SceneEntityCfg("robot", joint_names=spec.lower_joints, preserve_order=True)
     },

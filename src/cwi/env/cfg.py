@@ -18,7 +18,6 @@ from mjlab.envs import mdp as envs_mdp
 from mjlab.envs.mdp.actions import JointPositionActionCfg
 from mjlab.managers.metrics_manager import MetricsTermCfg
 from mjlab.managers.observation_manager import ObservationGroupCfg, ObservationTermCfg
-from mjlab.managers.reward_manager import RewardTermCfg
 from mjlab.managers.scene_entity_config import SceneEntityCfg
 from mjlab.managers.termination_manager import TerminationTermCfg
 from mjlab.scene import SceneCfg
@@ -37,6 +36,7 @@ from cwi.env.commands import (
   LocomotionCommandCfg,
   UpperReferenceCommandCfg,
 )
+from cwi.env.grouped import GroupedRewardTermCfg
 from cwi.env.randomization import PRIVILEGED_PHYSICS_TERMS, RandomizationCfg, apply_randomization
 from cwi.env.rewards import BASE_HEIGHT_SIGMA_M, PAPER_REWARD_TERMS
 from cwi.robots import get_robot
@@ -234,8 +234,13 @@ def _foot_contact_sensor(spec: RobotSpec) -> ContactSensorCfg:
 # Rewards, terminations, metrics.
 
 
-def _rewards(spec: RobotSpec) -> dict[str, RewardTermCfg]:
+def _rewards(spec: RobotSpec) -> dict[str, GroupedRewardTermCfg]:
   w = {t.name: t.weight for t in PAPER_REWARD_TERMS}
+  g = {t.name: t.group for t in PAPER_REWARD_TERMS}
+  # Each regulariser goes with the group whose behaviour it mainly shapes: the base's tilt and the
+  # legs' jitter, torques and limits with locomotion; the arms', waist's and neck's (and the neck
+  # command, not in Tab. I) with upper-body tracking, so one critic is not charged for the other
+  # body part's noise.
   r = REGULARIZER_WEIGHTS
   lower = _joints(spec, spec.lower_joints)
   upper_and_head = _joints(spec, spec.upper_joints + spec.head_joints)
@@ -246,59 +251,77 @@ def _rewards(spec: RobotSpec) -> dict[str, RewardTermCfg]:
 
   terms = {
     # loco
-    "lin_vel_xy": RewardTermCfg(func=mdp.lin_vel_xy_term, weight=w["lin_vel_xy"]),
-    "ang_vel_z": RewardTermCfg(func=mdp.ang_vel_z_term, weight=w["ang_vel_z"]),
-    "base_height": RewardTermCfg(
-      func=mdp.base_height_term, weight=w["base_height"], params={"sigma": BASE_HEIGHT_SIGMA_M}
+    "lin_vel_xy": GroupedRewardTermCfg(
+      func=mdp.lin_vel_xy_term, weight=w["lin_vel_xy"], group=g["lin_vel_xy"]
     ),
-    "flat_orientation": RewardTermCfg(
-      func=envs_mdp.flat_orientation_l2, weight=r["flat_orientation"]
+    "ang_vel_z": GroupedRewardTermCfg(
+      func=mdp.ang_vel_z_term, weight=w["ang_vel_z"], group=g["ang_vel_z"]
     ),
-    "action_rate_lower": RewardTermCfg(
+    "base_height": GroupedRewardTermCfg(
+      func=mdp.base_height_term,
+      weight=w["base_height"],
+      params={"sigma": BASE_HEIGHT_SIGMA_M},
+      group=g["base_height"],
+    ),
+    "flat_orientation": GroupedRewardTermCfg(
+      func=envs_mdp.flat_orientation_l2, weight=r["flat_orientation"], group="loco"
+    ),
+    "action_rate_lower": GroupedRewardTermCfg(
       func=mdp.action_rate_l2_slice,
       weight=r["action_rate"],
       params={"start": 0, "stop": n_lower},
+      group="loco",
     ),
-    "joint_torques_lower": RewardTermCfg(
+    "joint_torques_lower": GroupedRewardTermCfg(
       func=envs_mdp.joint_torques_l2,
       weight=r["joint_torques"],
       params=actuators(spec.lower_joints),
+      group="loco",
     ),
-    "joint_limits_lower": RewardTermCfg(
-      func=envs_mdp.joint_pos_limits, weight=r["joint_limits"], params={"asset_cfg": lower}
+    "joint_limits_lower": GroupedRewardTermCfg(
+      func=envs_mdp.joint_pos_limits,
+      weight=r["joint_limits"],
+      params={"asset_cfg": lower},
+      group="loco",
     ),
     # upper
-    "upper_dof_pos": RewardTermCfg(
+    "upper_dof_pos": GroupedRewardTermCfg(
       func=mdp.upper_dof_pos_term,
       weight=w["upper_dof_pos"],
       params={"asset_cfg": _joints(spec, spec.upper_joints)},
+      group=g["upper_dof_pos"],
     ),
-    "tri_keypoint_pos": RewardTermCfg(
+    "tri_keypoint_pos": GroupedRewardTermCfg(
       func=mdp.tri_keypoint_term,
       weight=w["tri_keypoint_pos"],
       params={"asset_cfg": _key_bodies(spec)},
+      group=g["tri_keypoint_pos"],
     ),
-    "action_rate_upper": RewardTermCfg(
+    "action_rate_upper": GroupedRewardTermCfg(
       func=mdp.action_rate_l2_slice,
       weight=r["action_rate"],
       params={"start": n_lower, "stop": spec.num_actions},
+      group="upper",
     ),
-    "joint_torques_upper": RewardTermCfg(
+    "joint_torques_upper": GroupedRewardTermCfg(
       func=envs_mdp.joint_torques_l2,
       weight=r["joint_torques"],
       params=actuators(spec.upper_joints + spec.head_joints),
+      group="upper",
     ),
-    "joint_limits_upper": RewardTermCfg(
+    "joint_limits_upper": GroupedRewardTermCfg(
       func=envs_mdp.joint_pos_limits,
       weight=r["joint_limits"],
       params={"asset_cfg": upper_and_head},
+      group="upper",
     ),
   }
   if spec.has_head:
-    terms["head_tracking"] = RewardTermCfg(
+    terms["head_tracking"] = GroupedRewardTermCfg(
       func=mdp.head_error_sq,
       weight=r["head_tracking"],
       params={"asset_cfg": _joints(spec, spec.head_joints)},
+      group="upper",
     )
   return terms
 

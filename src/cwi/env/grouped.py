@@ -9,7 +9,8 @@ algorithm writes the AMP reward into it (D7: as `weight x r_style x step_dt`).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -18,59 +19,54 @@ from mjlab.envs.manager_based_rl_env import ManagerBasedRlEnvCfg
 from mjlab.managers.reward_manager import RewardManager, RewardTermCfg
 
 from cwi.env.amp import AMP_GROUP, AMP_TERM, AmpWindow
-from cwi.env.rewards import PAPER_REWARD_TERMS, REWARD_GROUPS
+from cwi.env.rewards import REWARD_GROUPS
 
 AMP_TERMINAL = "amp_terminal"
 """extras key: (n_done, window * D) the AMP windows of the envs reset in this step, as ended."""
 AMP_TERMINAL_IDS = "amp_terminal_ids"
 """extras key: (n_done,) the env ids of those rows."""
 
-REGULARIZER_GROUPS: dict[str, str] = {
-  # Each regulariser goes with the group whose behaviour it mainly shapes: the base's tilt and
-  # the legs' jitter, torques and limits with locomotion; the arms', waist's and neck's with
-  # upper-body tracking (so one critic is not charged for the other body part's noise).
-  "flat_orientation": "loco",
-  "action_rate_lower": "loco",
-  "joint_torques_lower": "loco",
-  "joint_limits_lower": "loco",
-  "action_rate_upper": "upper",
-  "joint_torques_upper": "upper",
-  "joint_limits_upper": "upper",
-  # Not in Tab. I but a task term: the neck command (the issue puts it with upper tracking).
-  "head_tracking": "upper",
-  # HOVER*'s leg joint tracking (cwi.baselines.hover): the full-body teacher's lower-body term.
-  "lower_dof_pos": "loco",
-  # HOMIE*'s knee/height-coupled squat term (cwi.baselines.homie).
-  "homie_knee_height": "loco",
-}
-"""Groups of the reward terms not in the paper's Tab. I, by reward-term name."""
+
+@dataclass(kw_only=True)
+class GroupedRewardTermCfg(RewardTermCfg):
+  """A reward term and the group whose critic it trains (paper Sec. III-C: each regulariser goes
+  with the group it mainly shapes). Every term of a CWI task is one; a baseline declares its own
+  terms' groups where it adds them."""
+
+  group: str
+
+  def __post_init__(self) -> None:
+    if self.group not in REWARD_GROUPS:
+      raise ValueError(f"reward term group '{self.group}' is not one of {REWARD_GROUPS}")
+
 
 ENV_GROUPS = tuple(g for g in REWARD_GROUPS if g != "style")
 """The groups the env fills; style is the algorithm's."""
 
 
-def term_groups(reward_term_names: Iterable[str]) -> dict[str, str]:
-  """The group of each reward term, from `PAPER_REWARD_TERMS` or `REGULARIZER_GROUPS`.
+def term_groups(terms: Mapping[str, RewardTermCfg]) -> dict[str, str]:
+  """The group of each reward term, as its `GroupedRewardTermCfg` declares it.
 
   A term without a group raises a KeyError naming it: silently dropping it would make the group
   columns no longer sum to the scalar reward."""
-  known = {t.name: t.group for t in PAPER_REWARD_TERMS} | REGULARIZER_GROUPS
   groups: dict[str, str] = {}
-  for name in reward_term_names:
-    if name not in known:
+  for name, cfg in terms.items():
+    group = getattr(cfg, "group", None)
+    if group is None:
       raise KeyError(
-        f"reward term '{name}' has no group: add it to cwi.env.grouped.REGULARIZER_GROUPS "
-        f"or cwi.env.rewards.PAPER_REWARD_TERMS (known: {sorted(known)})"
+        f"reward term '{name}' has no group: declare it with cwi.env.grouped."
+        f"GroupedRewardTermCfg(..., group=one of {REWARD_GROUPS})"
       )
-    groups[name] = known[name]
+    groups[name] = group
   return groups
 
 
-def group_matrix(term_names: list[str], device: str | torch.device) -> torch.Tensor:
-  """(n_terms, len(REWARD_GROUPS)) 0/1: term i sums into the column of its group."""
-  groups = term_groups(term_names)
-  matrix = torch.zeros(len(term_names), len(REWARD_GROUPS), dtype=torch.float, device=device)
-  for i, name in enumerate(term_names):
+def group_matrix(manager: RewardManager, device: str | torch.device) -> torch.Tensor:
+  """(n_terms, len(REWARD_GROUPS)) 0/1: active term i of `manager` sums into its group's column."""
+  names = list(manager.active_terms)
+  groups = term_groups({name: manager.get_term_cfg(name) for name in names})
+  matrix = torch.zeros(len(names), len(REWARD_GROUPS), dtype=torch.float, device=device)
+  for i, name in enumerate(names):
     matrix[i, REWARD_GROUPS.index(groups[name])] = 1.0
   return matrix
 
@@ -98,7 +94,7 @@ class GroupedRewardManager(RewardManager):
     # Kept here rather than read back from mjlab's private `_scale_by_dt`.
     self.scale_by_dt = scale_by_dt
     self.reward_group_names: tuple[str, ...] = REWARD_GROUPS
-    self.group_matrix = group_matrix(self.active_terms, self.device)
+    self.group_matrix = group_matrix(self, self.device)
     self.group_reward = torch.zeros(
       self.num_envs, len(REWARD_GROUPS), dtype=torch.float, device=self.device
     )

@@ -169,7 +169,7 @@ def _reward_split(env: Any, device: str):
   if not _is_split_by_us(env):
     return None
   manager = env.reward_manager
-  matrix = group_matrix(manager.active_terms, device)
+  matrix = group_matrix(manager, device)
   return lambda: group_rewards_of(manager, matrix, env.step_dt)
 
 
