@@ -7,7 +7,7 @@ import os
 import sys
 import warnings
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
 import tyro
@@ -473,6 +473,30 @@ class Compare:
 
 
 @dataclass
+class Plot:
+  """Plot `cwi train` runs' learning curves from their tensorboard logs (several runs overlaid):
+  return and episode length, reward per group, tracking reward terms, K_u / hand errors,
+  velocity / height errors, terminations, discriminator outputs and losses, learning rate.
+  Panels whose tags a run did not log are left out. Writes FILE.png and the plotted series as
+  FILE.csv."""
+
+  runs: Annotated[tyro.conf.Positional[tuple[str, ...]], tyro.conf.arg(metavar="RUN_DIR")]
+  out: str
+  """Output PNG; the CSV goes next to it."""
+  x: Literal["iteration", "env-steps"] = "iteration"
+  """x axis: learning iteration, or env steps collected (num_envs * num_steps_per_env each)."""
+  labels: tuple[str, ...] = ()
+  """One legend label per run, in order; default: each run folder's name."""
+
+  def run(self) -> int:
+    from cwi.evaluation.curves import plot_runs
+
+    png, table = plot_runs(self.runs, self.out, self.x, self.labels)
+    print(f"written: {png}\nwritten: {table}")
+    return 0
+
+
+@dataclass
 class Export:
   """Export a checkpoint's policy as ONNX (observation normaliser inside) with a metadata JSON
   (observation layout, joints with PD gains / q0 / action scale, control period, command ranges,
@@ -562,6 +586,7 @@ COMMANDS: dict[str, type] = {
   "train": Train,
   "eval": Eval,
   "compare": Compare,
+  "plot": Plot,
   "export": Export,
   "sim2sim": Sim2sim,
   "teleop": Teleop,
