@@ -263,8 +263,12 @@ class Retargeter:
     jr[:, c0 + 8 : c0 + 12] = (known[..., None] * toe_jac).reshape(t, -1, n)
     # Ground: the true lowest point of each foot's geometry (a tilted capsule or box edge reaches
     # below the sole rectangle) never below z = 0.
+    # Only where it is below the sole rectangle: elsewhere (a box foot not tipped over) it is a
+    # sole corner already weighted above, and the duplicate row, switching corner from one step to
+    # the next on a flat foot, threw Oli's 05_02 solve off (83 mm key-point error, 22 without).
     lowest_z = points[:, self.lowest_index, 2]
-    gw = np.where(lowest_z < 0.0, penetration, 0.0)
+    below = (lowest_z < 0.0) & (lowest_z < corner_z.min(axis=-1) - 1e-4)
+    gw = np.where(below, penetration, 0.0)
     r[:, c0 + 12 : rows] = gw * -lowest_z
     jr[:, c0 + 12 : rows] = gw[..., None] * jac[:, self.lowest_index, 2]
     # Terms whose Jacobian is a weighted identity go straight onto the diagonal (`diag_weight`):
