@@ -41,6 +41,25 @@ def test_falcon_is_one_dual_agent_stage_without_amp() -> None:
   assert cfg["algorithm"]["class_name"] == "cwi.learning.dual_agent:DualAgentPPO"
 
 
+def test_method_switches_are_typed_and_a_contradicting_flag_is_an_error() -> None:
+  from dataclasses import fields
+
+  from cwi.variants import StageSwitches
+
+  switch_names = {f.name for f in fields(StageSwitches)}
+  option_names = {f.name for f in fields(TrainOptions)}
+  assert switch_names <= option_names  # every switch is an option; run options are not switches
+  assert not {"robot", "num_envs", "max_iterations", "seed", "device"} & switch_names
+  for m in METHODS.values():
+    assert isinstance(m.teacher, StageSwitches) and isinstance(m.student, StageSwitches)
+  # A flag the method sets anyway, or left at its default, is fine; a contradicting one is named.
+  assert stage_options("no-amp", TrainOptions(amp="none")).amp == "none"
+  with pytest.raises(ValueError, match=r"--amp 'single' contradicts --method no-amp.*amp = 'none'"):
+    stage_options("no-amp", TrainOptions(amp="single"))
+  with pytest.raises(ValueError, match=r"--distillation 'bc' contradicts --method homie"):
+    stage_options("homie", TrainOptions(stage="student", distillation="bc"))
+
+
 def test_single_stage_and_missing_methods_are_refused_by_name() -> None:
   with pytest.raises(ValueError, match="no teacher stage"):
     stage_options("no-distill", TrainOptions(stage="teacher"))

@@ -10,21 +10,60 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from cwi.learning.bc import BcSchedule
-from cwi.learning.options import TrainOptions
+from cwi.learning.options import (
+  AmpMode,
+  Distillation,
+  StudentVariant,
+  TrainOptions,
+  UpperReference,
+)
+
+
+@dataclass(frozen=True)
+class StageSwitches:
+  """What a method fixes in one training stage: the `TrainOptions` fields it sets; None leaves a
+  field as the run's options have it. Run options (robot, sizes, logging) are never switches."""
+
+  amp: AmpMode | None = None
+  single_critic: bool | None = None
+  distillation: Distillation | None = None
+  bc: BcSchedule | None = None
+  variant: StudentVariant | None = None
+  upper_reference: UpperReference | None = None
+
+  def apply(self, options: TrainOptions, method: str) -> TrainOptions:
+    """`options` with these switches set. A user flag that contradicts one (a value other than
+    both the switch's and the option's default) is an error naming both; a flag left at its
+    default counts as not given."""
+    defaults = TrainOptions()
+    changes: dict[str, Any] = {}
+    for f in fields(self):
+      value = getattr(self, f.name)
+      if value is None:
+        continue
+      given = getattr(options, f.name)
+      if given != value and given != getattr(defaults, f.name):
+        flag = "--" + f.name.replace("_", "-")
+        raise ValueError(
+          f"{flag} {given!r} contradicts --method {method}, which trains its {options.stage} "
+          f"with {f.name} = {value!r}; leave {flag} out (or pick another method)"
+        )
+      changes[f.name] = value
+    return replace(options, **changes)
 
 
 @dataclass(frozen=True)
 class Method:
   name: str
   description: str
-  teacher: dict[str, Any] = field(default_factory=dict)
-  """TrainOptions overrides of the teacher stage; None for a single-stage method."""
-  student: dict[str, Any] = field(default_factory=dict)
-  """TrainOptions overrides of the student stage."""
+  teacher: StageSwitches = field(default_factory=StageSwitches)
+  """The teacher stage's switches (unused by a single-stage method)."""
+  student: StageSwitches = field(default_factory=StageSwitches)
+  """The student stage's switches."""
   two_stage: bool = True
   """False: one policy trained directly on the student interface (no teacher)."""
   implemented: bool = True
@@ -72,34 +111,34 @@ METHODS: dict[str, Method] = {
     Method(
       "no-mc",
       "w/o MC: one critic on the summed rewards",
-      teacher={"single_critic": True},
-      student={"single_critic": True},
+      teacher=StageSwitches(single_critic=True),
+      student=StageSwitches(single_critic=True),
     ),
     Method(
       "no-distill",
       "w/o distill: one policy trained with RL directly on the student interface",
-      student={"distillation": "rl"},
+      student=StageSwitches(distillation="rl"),
       two_stage=False,
       locomotion_comparable=False,
     ),
     Method(
       "single-amp",
       "Single AMP: one discriminator over the pooled walk and squat clips",
-      teacher={"amp": "single"},
-      student={"amp": "single"},
+      teacher=StageSwitches(amp="single"),
+      student=StageSwitches(amp="single"),
     ),
     Method(
       "no-amp",
       "w/o AMP: no style reward, no discriminators",
-      teacher={"amp": "none"},
-      student={"amp": "none"},
+      teacher=StageSwitches(amp="none"),
+      student=StageSwitches(amp="none"),
     ),
     Method(
       "no-amass-up",
       "w/o AMASS-up: upper body trained on random joint targets (as HOMIE), evaluated on M_u",
       # HOMIE's targets: its action-ratio curriculum (cwi.baselines.homie), not uniform draws.
-      teacher={"upper_reference": "random_joints"},
-      student={"upper_reference": "random_joints"},
+      teacher=StageSwitches(upper_reference="random_joints"),
+      student=StageSwitches(upper_reference="random_joints"),
       configure_env=_lazy("cwi.baselines.homie", "configure_random_upper_env"),
     ),
     Method(
@@ -107,13 +146,13 @@ METHODS: dict[str, Method] = {
       "HOVER*: full-body imitation teacher, DAgger student with command masking",
       # cwi.baselines.hover: one critic, no AMP (HOVER has neither); the student is pure BC
       # (DAgger, action MSE) at a constant lambda = 1.
-      teacher={"amp": "none", "single_critic": True},
-      student={
-        "amp": "none",
-        "single_critic": True,
-        "distillation": "bc",
-        "bc": BcSchedule(kind="constant", start=1.0),
-      },
+      teacher=StageSwitches(amp="none", single_critic=True),
+      student=StageSwitches(
+        amp="none",
+        single_critic=True,
+        distillation="bc",
+        bc=BcSchedule(kind="constant", start=1.0),
+      ),
       **_module_hooks("cwi.baselines.hover"),
     ),
     Method(
@@ -121,7 +160,7 @@ METHODS: dict[str, Method] = {
       "FALCON*: two PPO agents (lower / upper body) trained jointly, single stage",
       # Both agents on the deployable interface (proprioceptive history, both goals), privileged
       # critics; FALCON has no style prior (no AMP) and its force curriculum is left out.
-      student={"distillation": "rl", "amp": "none"},
+      student=StageSwitches(distillation="rl", amp="none"),
       two_stage=False,
       configure_agent=lambda cfg, stage: _use_learner(cfg, DUAL_AGENT_PPO),
     ),
@@ -130,13 +169,13 @@ METHODS: dict[str, Method] = {
       "HOMIE*: RL lower body, PD upper body with curricula and mirror augmentation",
       # One PPO policy (one critic, no AMP) on the joint interface, trained on curriculum random
       # upper targets; the env and learner changes are cwi.baselines.homie's.
-      student={
-        "distillation": "rl",
-        "amp": "none",
-        "single_critic": True,
-        "variant": "joint",
-        "upper_reference": "random_joints",
-      },
+      student=StageSwitches(
+        distillation="rl",
+        amp="none",
+        single_critic=True,
+        variant="joint",
+        upper_reference="random_joints",
+      ),
       two_stage=False,
       **_module_hooks("cwi.baselines.homie"),
     ),
@@ -177,5 +216,5 @@ def stage_options(name: str, options: TrainOptions) -> TrainOptions:
   m = method(name)
   if options.stage == "teacher" and not m.two_stage:
     raise ValueError(f"method '{name}' has no teacher stage: train it with `cwi train student`")
-  overrides = m.teacher if options.stage == "teacher" else m.student
-  return replace(options, **overrides)
+  switches = m.teacher if options.stage == "teacher" else m.student
+  return switches.apply(options, name)

@@ -13,6 +13,7 @@ TeacherDiscriminators = Literal["frozen", "fine-tune"]
 Stage = Literal["teacher", "student"]
 StudentVariant = Literal["deploy", "joint"]
 Distillation = Literal["rl+bc", "bc", "rl"]
+UpperReference = Literal["m_u", "random_joints"]
 STUDENT_TASK_VARIANT = {"deploy": "student", "joint": "student_joint"}
 
 
@@ -49,6 +50,6 @@ class TrainOptions:
   """Student with a teacher: its discriminators start as the teacher's; frozen (the teacher's
   style reward, as the paper's L_RL) or fine-tune (trained on against the student's windows)."""
   num_steps_per_env: int = 24
-  upper_reference: Literal["m_u", "random_joints"] = "m_u"
+  upper_reference: UpperReference = "m_u"
   """Training references of the upper body: M_u (CWI) or random joint targets (w/o AMASS-up)."""
   randomization: bool = True
