@@ -37,7 +37,7 @@ PRIVILEGED_TERMS = {
 
 def test_mjlab_finds_the_tasks_through_its_entry_point() -> None:
   points = {e.name: e.value for e in entry_points(group="mjlab.tasks")}
-  assert points.get("cwi") == "cwi.env.tasks", "reinstall: pip install -e ."
+  assert points.get("cwi") == "cwi.mjlab_tasks", "reinstall: pip install -e ."
   import mjlab  # noqa: F401  (imports the entry points)
 
   assert sorted(cwi_task_ids()) == sorted(TASKS)
