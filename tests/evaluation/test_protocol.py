@@ -141,3 +141,22 @@ def test_d_dtw_scores_each_episode_with_the_goal_kind_it_started_with(
   assert result["metrics"]["d_dtw"] == pytest.approx(walk, rel=1e-9)
   lo, hi = result["metrics_ci95"]["d_dtw"]
   assert lo <= walk <= hi  # 4 episodes, each scored against the walk clips
+
+
+def test_a_crafted_checkpoint_is_refused_before_its_payload_runs(tmp_path, capsys) -> None:
+  from tests.test_runs import crafted_checkpoint
+
+  path, marker = crafted_checkpoint(tmp_path)
+  assert main(["eval", "--checkpoint", str(path), "--task", "Cwi-Teacher-Oli"]) == 2
+  err = capsys.readouterr().err.strip()
+  assert err.startswith(f"error: {path}: refused") and "\n" not in err
+  assert not marker.exists()
+
+
+def test_a_bad_summary_is_named_with_its_field(tmp_path, capsys) -> None:
+  path = tmp_path / "model_0.pt"
+  torch.save({"actor_state_dict": {}, "iter": 0}, path)
+  (tmp_path / "summary.json").write_text('{"task": 42}')
+  assert main(["eval", "--checkpoint", str(path)]) == 2
+  err = capsys.readouterr().err.strip()
+  assert f"{tmp_path / 'summary.json'}: field 'task'" in err and "got 42" in err

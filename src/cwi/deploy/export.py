@@ -20,7 +20,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 from cwi.deploy.policy_file import (
@@ -52,34 +52,23 @@ class ExportOptions:
 
 def export_policy(options: ExportOptions, log: Callable[[str], None] = print) -> dict:
   # Heavy imports inside: deploy programs import this module's constants without torch or mjlab.
-  from mjlab.tasks.registry import load_env_cfg, load_rl_cfg
   from tensordict import TensorDict
 
-  from cwi.env.cfg import ACTOR_GROUP
-  from cwi.env.commands import UPPER_COMMAND
   from cwi.env.grouped import CwiRlEnv
-  from cwi.env.tasks import parse_task_id
-  from cwi.evaluation.protocol import method_of_checkpoint, task_of_checkpoint
-  from cwi.learning.build import load_actor
   from cwi.robots import get_robot
-  from cwi.variants import configure_env, stage_of_variant
+  from cwi.runs import TrainedRun
 
-  checkpoint = Path(options.checkpoint)
-  if not checkpoint.is_file():
-    raise FileNotFoundError(f"checkpoint {checkpoint} does not exist")
-  task = options.task or task_of_checkpoint(checkpoint)
-  robot, variant = parse_task_id(task)
-  group = ACTOR_GROUP[variant]
-  cfg = load_env_cfg(task, play=True)
-  cfg.scene.num_envs = 1
-  # The layout does not depend on the data; a dataset is needed to build the env at all.
-  cfg.commands[UPPER_COMMAND].dataset = options.dataset
-  # A baseline's own observation layout (HOVER*'s masked command), as `cwi eval` builds it.
-  configure_env(method_of_checkpoint(checkpoint), cfg, stage_of_variant(variant), training=False)
+  # Read (safely) and checked before any env is built.
+  run = TrainedRun.open(options.checkpoint, options.task)
+  checkpoint, task = run.checkpoint, run.require_task()
+  robot = run.robot
+  # The layout does not depend on the data; a dataset is needed to build the env at all. A
+  # baseline's own observation layout (HOVER*'s masked command), as `cwi eval` builds it.
+  cfg = run.env_cfg("play", num_envs=1, dataset=options.dataset)
   env = CwiRlEnv(cfg, device="cpu")
   try:
     obs = env.observation_manager.compute()
-    layout = observation_layout(env, group)
+    layout = observation_layout(env, run.actor_group)
     step_dt = env.step_dt
     scene = scene_spec(env)
     policy_actions = env.action_manager.total_action_dim
@@ -89,19 +78,12 @@ def export_policy(options: ExportOptions, log: Callable[[str], None] = print) ->
     # HOMIE*: the policy drives the legs only; its upper body is PD-held to the references,
     # which a deploy program would have to supply as joint targets: not a deployable student.
     raise ValueError(
-      f"{checkpoint}: its method '{method_of_checkpoint(checkpoint)}' acts on "
+      f"{checkpoint}: its method '{run.method}' acts on "
       f"{policy_actions} of the {get_robot(robot).num_actions} joints; cwi export writes "
       "whole-body policies (every joint in the action)"
     )
   obs_td = TensorDict(obs, batch_size=[1])
-  actor = load_actor(
-    checkpoint,
-    obs_td,
-    (group,),
-    get_robot(robot).num_actions,
-    "cpu",
-    fallback_cfg=asdict(load_rl_cfg(task).actor),
-  )
+  actor = run.actor(obs_td, get_robot(robot).num_actions, "cpu")
   onnx_bytes = to_onnx(actor)
   max_error = check_onnx(onnx_bytes, actor, layout["size"])
   out = Path(options.out) if options.out else checkpoint.parent

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -94,20 +94,21 @@ def run_play(task: str, options: PlayOptions) -> int:
 
   configure_torch_backends()
   device = options.device or ("cuda:0" if torch.cuda.is_available() else "cpu")
-  env_cfg = load_env_cfg(task, play=True)
   agent_cfg = load_rl_cfg(task)
-  if options.dataset is not None:
-    env_cfg.commands[UPPER_COMMAND].dataset = options.dataset
-  if options.num_envs is not None:
-    env_cfg.scene.num_envs = options.num_envs
+  run = None
   if checkpoint is not None:
-    # A baseline's checkpoint plays with its method's actions and observations (as `cwi eval`).
-    from cwi.env.tasks import parse_task_id
-    from cwi.evaluation.protocol import method_of_checkpoint
-    from cwi.variants import configure_env, stage_of_variant
+    from cwi.runs import TrainedRun
 
-    stage = stage_of_variant(parse_task_id(task)[1])
-    configure_env(method_of_checkpoint(checkpoint), env_cfg, stage, training=False)
+    # Read (safely) before anything is built; played on the task given, with the checkpoint's
+    # method's actions and observations (a baseline's, as `cwi eval`).
+    run = TrainedRun.open(checkpoint, task)
+    env_cfg = run.env_cfg("play", options.num_envs, options.dataset)
+  else:
+    env_cfg = load_env_cfg(task, play=True)
+    if options.dataset is not None:
+      env_cfg.commands[UPPER_COMMAND].dataset = options.dataset
+    if options.num_envs is not None:
+      env_cfg.scene.num_envs = options.num_envs
   if options.viewer != "none":
     # Play cfg only: the training cfg keeps debug drawing off.
     for name in (LOCO_COMMAND, UPPER_COMMAND):
@@ -117,19 +118,10 @@ def run_play(task: str, options: PlayOptions) -> int:
     CwiRlEnv(cfg=env_cfg, device=device), clip_actions=agent_cfg.clip_actions
   )
   try:
-    if checkpoint is not None:
-      from cwi.learning.build import load_actor
-
+    if run is not None:
       print(f"[INFO]: Loading checkpoint: {checkpoint}")
-      actor = load_actor(
-        checkpoint,
-        env.get_observations(),
-        agent_cfg.obs_groups["actor"],
-        env.num_actions,
-        device,
-        fallback_cfg=asdict(agent_cfg.actor),
-      )
-      policy: Policy = actor
+      groups = agent_cfg.obs_groups["actor"]
+      policy: Policy = run.actor(env.get_observations(), env.num_actions, device, groups)
     else:
       policy = dummy_policy(env, options.agent or "zero")
     _run_viewer(env, policy, options)

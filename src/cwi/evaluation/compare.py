@@ -25,7 +25,6 @@ import io
 import json
 import math
 import os
-import re
 import shutil
 import subprocess
 import tempfile
@@ -33,6 +32,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from cwi import runs
 from cwi.evaluation.protocol import (
   METRIC_UNITS,
   STATISTICS_KEYS,
@@ -134,12 +134,9 @@ def _metrics_json(path: Path) -> Path:
     return path
   if not path.is_dir():
     raise FileNotFoundError(f"{path}: no such metrics JSON or run folder")
-  checkpoints = sorted(
-    (p for p in path.glob("model_*.pt") if re.fullmatch(r"model_\d+\.pt", p.name)),
-    key=lambda p: int(p.stem.split("_")[1]),
-  )
-  if checkpoints and checkpoints[-1].with_suffix(".eval.json").is_file():
-    return checkpoints[-1].with_suffix(".eval.json")
+  last = runs.last_checkpoint(path)
+  if last is not None and runs.metrics_file(last).is_file():
+    return runs.metrics_file(last)
   found = sorted(path.glob("*eval*.json"), key=lambda p: (p.stat().st_mtime, p.name))
   if not found:
     raise FileNotFoundError(
@@ -544,8 +541,7 @@ def write_comparison(
 
 def last_checkpoint(run: Path) -> Path | None:
   """The run folder's last `model_<it>.pt`, or None."""
-  checkpoints = [p for p in run.glob("model_*.pt") if re.fullmatch(r"model_\d+\.pt", p.name)]
-  return max(checkpoints, key=lambda p: int(p.stem.split("_")[1]), default=None)
+  return runs.last_checkpoint(run)
 
 
 def gather_results(
@@ -570,7 +566,7 @@ def gather_results(
     if path.is_dir() and not _has_metrics(path):
       checkpoint = last_checkpoint(path)
     if checkpoint is not None and evaluation is not None:
-      metrics_json = checkpoint.with_suffix(".eval.json")
+      metrics_json = runs.metrics_file(checkpoint)
       log(f"[compare] evaluating {checkpoint}")
       options = EvalOptions(**asdict(evaluation), checkpoint=str(checkpoint), out=str(metrics_json))
       run_eval(options, log=log)

@@ -12,17 +12,17 @@ episodes, seeded with the protocol's seed (`metrics.bootstrap_intervals`).
 
 from __future__ import annotations
 
-import hashlib
-import json
-import platform
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from cwi.evaluation import metrics
 from cwi.files import write_json
+from cwi.runs import TrainedRun, method_of_checkpoint, task_of_checkpoint
+
+__all__ = ["method_of_checkpoint", "task_of_checkpoint"]  # their home is cwi.runs
 
 PROTOCOL_VERSION = 2
 """2: d_dtw scores each episode against the clip kind of the goal it started with (version 1
@@ -77,76 +77,37 @@ class EvalOptions(EvalProtocol):
   """Metrics JSON path; default `<checkpoint>.eval.json` next to the checkpoint."""
 
 
-def task_of_checkpoint(checkpoint: Path) -> str:
-  """The task a `cwi train` checkpoint belongs to (its run's summary.json)."""
-  meta = checkpoint.parent / "summary.json"
-  if meta.is_file():
-    return json.loads(meta.read_text())["task"]
-  raise ValueError(
-    f"{checkpoint}: no summary.json next to it to say which task it was trained on; "
-    "pass --task (e.g. Cwi-Student-Oli)"
-  )
-
-
-def method_of_checkpoint(checkpoint: Path) -> str:
-  """The method (`cwi.variants`) a `cwi train` checkpoint was trained with; "cwi" when its run
-  has no summary.json (a checkpoint from mjlab's own train)."""
-  meta = checkpoint.parent / "summary.json"
-  if meta.is_file():
-    return json.loads(meta.read_text()).get("options", {}).get("method", "cwi")
-  return "cwi"
-
-
 def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
   import torch
   from mjlab.rl import RslRlVecEnvWrapper
-  from mjlab.tasks.registry import load_rl_cfg
 
-  from cwi.env.cfg import ACTOR_GROUP, make_env_cfg
   from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND
   from cwi.env.data import library_paths
   from cwi.env.grouped import CwiRlEnv
-  from cwi.env.randomization import RandomizationCfg
-  from cwi.env.tasks import parse_task_id
-  from cwi.learning.build import load_actor
-  from cwi.variants import configure_env, stage_of_variant
 
-  checkpoint = Path(options.checkpoint)
-  if not checkpoint.is_file():
-    raise FileNotFoundError(f"checkpoint {checkpoint} does not exist")
   episodes = options.num_episodes()
   if episodes < 1 or options.episode_s <= 0:
     raise ValueError("--episodes must be at least 1 and --episode-s positive")
   if options.ci_resamples < 1:
     raise ValueError(f"--ci-resamples must be at least 1, got {options.ci_resamples}")
-  task = options.task or task_of_checkpoint(checkpoint)
-  robot, variant = parse_task_id(task)
+  # Read (safely) and checked before any env is built.
+  run = TrainedRun.open(options.checkpoint, options.task)
+  task = run.require_task()
   torch.manual_seed(options.seed)
-  cfg = make_env_cfg(
-    robot,
-    variant,
-    options.dataset,
-    episodes,
-    randomization=RandomizationCfg(enabled=False),
-  )
-  cfg.seed = options.seed
-  cfg.episode_length_s = options.episode_s
-  cfg.commands[UPPER_COMMAND].split = "eval"
-  # One goal per episode, so each episode is scored against one curated clip kind.
-  cfg.commands[LOCO_COMMAND].resampling_time_range = (1.0e9, 1.0e9)
-  # The method's own actions / observations (a baseline's); the protocol above stays shared.
-  configure_env(method_of_checkpoint(checkpoint), cfg, stage_of_variant(variant), training=False)
+
+  def protocol(cfg) -> None:
+    cfg.seed = options.seed
+    cfg.episode_length_s = options.episode_s
+    cfg.commands[UPPER_COMMAND].split = "eval"
+    # One goal per episode, so each episode is scored against one curated clip kind.
+    cfg.commands[LOCO_COMMAND].resampling_time_range = (1.0e9, 1.0e9)
+
+  # The method's own actions / observations (a baseline's) come last; the protocol stays shared.
+  cfg = run.env_cfg("eval", episodes, options.dataset, adjust=protocol)
   env = RslRlVecEnvWrapper(CwiRlEnv(cfg, device=options.device))
   try:
     base = env.unwrapped
-    policy = load_actor(
-      checkpoint,
-      env.get_observations(),
-      (ACTOR_GROUP[variant],),
-      env.num_actions,
-      options.device,
-      fallback_cfg=asdict(load_rl_cfg(task).actor),
-    )
+    policy = run.actor(env.get_observations(), env.num_actions, options.device)
     steps = round(options.episode_s / base.step_dt)
     log(f"[eval] {task}: {episodes} episodes x {options.episode_s} s on {options.device}")
     record = rollout(env, policy, steps)
@@ -182,9 +143,9 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
         "seed": options.seed,
       },
     },
-    "checkpoint": provenance(checkpoint),
+    "checkpoint": run.provenance(),
   }
-  out = Path(options.out) if options.out else checkpoint.with_suffix(".eval.json")
+  out = Path(options.out) if options.out else run.metrics_file()
   write_json(out, result)
   log(format_table(result))
   log(f"written: {out}")
@@ -299,17 +260,8 @@ def dtw_by_kind(record: dict[str, np.ndarray], clips: dict[str, list[np.ndarray]
 
 
 def provenance(checkpoint: Path) -> dict:
-  import torch
-
-  digest = hashlib.sha256(checkpoint.read_bytes()).hexdigest()[:16]
-  saved = torch.load(checkpoint, map_location="cpu", weights_only=False)
-  return {
-    "path": str(checkpoint.resolve()),
-    "sha256_16": digest,
-    "iteration": saved.get("iter"),
-    "python": platform.python_version(),
-    "torch": torch.__version__,
-  }
+  """What an evaluation records about a checkpoint (`TrainedRun.provenance`)."""
+  return TrainedRun.open(checkpoint).provenance()
 
 
 METRIC_UNITS = {

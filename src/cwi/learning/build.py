@@ -4,10 +4,10 @@ libraries, and for distillation the frozen teacher from its checkpoint."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, get_args
 
-import torch
 from rsl_rl.env import VecEnv
 from rsl_rl.models import MLPModel
 from rsl_rl.utils import resolve_callable, resolve_obs_groups
@@ -198,8 +198,10 @@ def start_from_teacher_discriminators(
     raise ValueError(
       f"algorithm.amp.teacher_discriminators is {how!r}, expected one of {TEACHER_DISCRIMINATORS}"
     )
+  from cwi.runs import load_checkpoint
+
   path = Path(checkpoint)
-  saved = torch.load(path, map_location=device, weights_only=False)
+  saved = load_checkpoint(path, map_location=device)
   state = teacher_amp_state(saved, path, mode)
   if amp is None or state is None:
     return
@@ -269,23 +271,45 @@ def load_actor(
   fallback_cfg: dict | None = None,
 ) -> MLPModel:
   """The actor of an rsl_rl checkpoint as a model on observation `groups`, in eval mode. Its
-  model cfg comes from the checkpoint (`cwi train` stores it), else from `fallback_cfg`."""
+  model cfg comes from the checkpoint (`cwi train` stores it), else from `fallback_cfg`. The file
+  is read with `cwi.runs.load_checkpoint` (weights only: it cannot run code)."""
+  from cwi.runs import load_checkpoint
+
   path = Path(checkpoint)
-  if not path.is_file():
-    raise FileNotFoundError(f"checkpoint {path} does not exist")
-  saved = torch.load(path, map_location=device, weights_only=False)
-  if "actor_state_dict" not in saved:
-    raise ValueError(f"{path}: not an rsl_rl checkpoint (no 'actor_state_dict')")
+  saved = load_checkpoint(path, map_location=device)
+  return actor_from_checkpoint(saved, path, obs, groups, num_actions, device, fallback_cfg)
+
+
+def actor_from_checkpoint(
+  saved: dict,
+  path: str | Path,
+  obs: TensorDict | Mapping[str, Any],
+  groups: list[str] | tuple[str, ...],
+  num_actions: int,
+  device: str,
+  fallback_cfg: dict | None = None,
+) -> MLPModel:
+  """`load_actor` on a checkpoint dict already read from `path` (named in the errors)."""
+  from cwi.runs import one_line, printable
+
+  where = printable(path, limit=400)
+  if not isinstance(saved.get("actor_state_dict"), Mapping):
+    raise ValueError(f"{where}: not an rsl_rl checkpoint (no 'actor_state_dict')")
   actor_cfg = (saved.get("infos") or {}).get(TEACHER_ACTOR_CFG) or fallback_cfg
   if actor_cfg is None:
-    raise ValueError(f"{path}: no actor model cfg in the checkpoint and none given")
-  actor = _model(obs, {"obs_groups": {"actor": list(groups)}}, "actor", actor_cfg, num_actions)
+    raise ValueError(f"{where}: no actor model cfg in the checkpoint and none given")
+  if not isinstance(actor_cfg, Mapping) or not isinstance(actor_cfg.get("class_name"), str):
+    raise ValueError(
+      f"{where}: field 'infos.{TEACHER_ACTOR_CFG}': expected a model cfg with a 'class_name'"
+    )
+  obs_groups = {"obs_groups": {"actor": list(groups)}}
+  actor = _model(obs, obs_groups, "actor", dict(actor_cfg), num_actions)
   actor = actor.to(device)
   try:
     actor.load_state_dict(saved["actor_state_dict"])
   except RuntimeError as err:
     raise ValueError(
-      f"{path}: the actor does not fit the observation groups {list(groups)} of this task "
-      f"({actor.obs_dim} inputs): {err}"
+      f"{where}: the actor does not fit the observation groups {list(groups)} of this task "
+      f"({actor.obs_dim} inputs): {one_line(err)}"
     ) from err
   return actor.eval()
