@@ -240,7 +240,7 @@ def curves_png(
     ax.legend(fontsize=6, loc="best")
   fig.suptitle(", ".join(r.label for r in runs), fontsize=10)
   buf = io.BytesIO()
-  fig.savefig(buf, format="png", dpi=110)
+  fig.savefig(buf, format="png", dpi=80)
   return buf.getvalue()
 
 
