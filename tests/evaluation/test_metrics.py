@@ -436,3 +436,14 @@ def test_bootstrap_bad_input_is_named():
     metrics.bootstrap_intervals({}, level=95.0)
   none = metrics.RatioOverEpisodes(np.zeros(3), np.zeros(3))
   assert metrics.bootstrap_intervals({"x": none}) == {"x": None}
+
+
+def test_a_metric_from_one_episode_has_no_interval():
+  """One scored episode (d_dtw of a short rollout) resamples to itself: a zero-width interval
+  would claim a certainty the data does not have, and `cwi compare` would call it significant."""
+  one = metrics.RatioOverEpisodes(np.array([0.0, 0.3, 0.0]), np.array([0.0, 1.0, 0.0]))
+  two = metrics.RatioOverEpisodes(np.array([0.1, 0.3, 0.0]), np.array([1.0, 1.0, 0.0]))
+  intervals = metrics.bootstrap_intervals({"one": one, "two": two}, 200)
+  assert intervals["one"] is None
+  lo, hi = intervals["two"]
+  assert lo < hi

@@ -591,6 +591,16 @@ def bootstrap_weights(num_episodes: int, resamples: int, rng: np.random.Generato
   return flat.reshape(resamples, num_episodes).astype(np.float64)
 
 
+MIN_CI_EPISODES = 2
+"""Fewer contributing episodes than this give no interval (n/a)."""
+
+
+def _contributing_episodes(stat: EpisodeStatistic) -> int:
+  if isinstance(stat, RatioOverEpisodes):
+    return int(np.count_nonzero(stat.counts))
+  return stat.num_episodes
+
+
 def bootstrap_intervals(
   statistics: dict[str, EpisodeStatistic],
   resamples: int = DEFAULT_BOOTSTRAP_RESAMPLES,
@@ -603,7 +613,8 @@ def bootstrap_intervals(
   with `seed`) is shared by every metric; each metric is recomputed on each resample and the
   interval is the (1 - level) / 2 and (1 + level) / 2 percentiles of those values (resamples
   where a metric is undefined, e.g. no scored episode drawn, are left out). None for a metric
-  whose resamples are all undefined.
+  whose resamples are all undefined, or that fewer than `MIN_CI_EPISODES` episodes contribute to
+  (one episode resamples to itself: its zero-width interval would claim a certainty there is not).
   """
   if resamples < 1 or not 0.0 < level < 1.0:
     raise ValueError(f"need resamples >= 1 and 0 < level < 1, got {resamples} and {level}")
@@ -619,6 +630,9 @@ def bootstrap_intervals(
   tails = [50.0 * (1.0 - level), 50.0 * (1.0 + level)]
   out: dict[str, list[float] | None] = {}
   for key, stat in statistics.items():
+    if _contributing_episodes(stat) < MIN_CI_EPISODES:
+      out[key] = None
+      continue
     values = stat.evaluate(weights)
     values = values[np.isfinite(values)]
     out[key] = [float(v) for v in np.percentile(values, tails)] if values.size else None
