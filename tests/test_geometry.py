@@ -57,3 +57,8 @@ def test_yaw_rot6d_and_frames() -> None:
   local = g.in_frame(mats, origin, points)
   expected = np.stack([(points[t] - origin[t]) @ mats[t] for t in range(50)])
   np.testing.assert_allclose(local, expected, atol=1e-12)
+
+
+def test_rotvec_matches_scipy() -> None:
+  got = g.matrix_to_rotvec(ROTATIONS.as_matrix().reshape(5, 10, 3, 3))
+  np.testing.assert_allclose(got.reshape(50, 3), ROTATIONS.as_rotvec(), atol=1e-12)

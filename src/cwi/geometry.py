@@ -33,6 +33,14 @@ def matrix_to_wxyz(matrices: np.ndarray) -> np.ndarray:
   return np.where(wxyz[..., :1] < 0, -wxyz, wxyz)
 
 
+def matrix_to_rotvec(matrices: np.ndarray) -> np.ndarray:
+  """(..., 3, 3) rotation matrices to (..., 3) rotation vectors (axis x angle, angle in [0, pi])."""
+  from scipy.spatial.transform import Rotation
+
+  m = np.asarray(matrices, dtype=np.float64)
+  return Rotation.from_matrix(m.reshape(-1, 3, 3)).as_rotvec().reshape(*m.shape[:-2], 3)
+
+
 def xyzw_to_wxyz(quat: np.ndarray) -> np.ndarray:
   """(..., 4) from the (x, y, z, w) order of WebXR and scipy to ours."""
   q = np.asarray(quat, dtype=np.float64)

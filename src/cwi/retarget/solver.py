@@ -22,6 +22,7 @@ import scipy.linalg
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
 from scipy.spatial.transform import Rotation, Slerp
 
+from cwi.geometry import matrix_to_rotvec
 from cwi.motion.human import SIDES
 from cwi.retarget.robot_points import KEY_POINT_ROLES, RobotPoints
 from cwi.retarget.targets import Targets
@@ -89,10 +90,6 @@ class Solution:
   joint_pos: np.ndarray
   iterations: int
   cost_history: list[float]
-
-
-def _rotvec(m: np.ndarray) -> np.ndarray:
-  return Rotation.from_matrix(m.reshape(-1, 3, 3)).as_rotvec().reshape(*m.shape[:-2], 3)
 
 
 class Retargeter:
@@ -233,7 +230,7 @@ class Retargeter:
     # weight 1 / sqrt(1 + |e|^2 / c^2): a twist the arm's joint ranges cannot give (or a glitch in
     # the capture's hand rotation) then stops pulling the elbows and wrists off their targets.
     frames = self._hand_frames(body_rot)
-    err = _rotvec(targets.hand_frames @ np.swapaxes(frames, -1, -2))
+    err = matrix_to_rotvec(targets.hand_frames @ np.swapaxes(frames, -1, -2))
     robust = 1.0 / np.sqrt(1.0 + np.sum(err**2, axis=-1) / w.hand_orientation_scale**2)
     hand_w = w.hand_orientation * robust[..., None]
     hand_jac = jr[:, 3 * k : 3 * k + 6].reshape(t, 2, 3, n)
@@ -276,7 +273,7 @@ class Retargeter:
     # targets leave free, e.g. the head, stay neutral).
     diag = r[:, rows:]
     diag[:, :3] = 0.0
-    diag[:, 3:6] = _rotvec(targets.pelvis_frames @ np.swapaxes(root_rot, -1, -2))
+    diag[:, 3:6] = matrix_to_rotvec(targets.pelvis_frames @ np.swapaxes(root_rot, -1, -2))
     diag[:, 6:] = self.q0 - q
     diag *= self.diag_weight
     centre = points[:, self.corner_index].mean(axis=2)
@@ -286,7 +283,7 @@ class Retargeter:
   def _velocities(self, state) -> np.ndarray:
     """(T-1, n) per-frame differences of the unknowns (orientation: relative rotation vector)."""
     root_pos, root_rot, q = state
-    rot = _rotvec(root_rot[1:] @ np.swapaxes(root_rot[:-1], -1, -2))
+    rot = matrix_to_rotvec(root_rot[1:] @ np.swapaxes(root_rot[:-1], -1, -2))
     return np.concatenate([np.diff(root_pos, axis=0), rot, np.diff(q, axis=0)], axis=1)
 
   def cost(self, targets: Targets, state) -> float:
