@@ -372,8 +372,17 @@ class Play:
     return run_play(self.task, self.options)
 
 
+EXIT_FAILED, EXIT_NAN, EXIT_INTERRUPTED = 1, 3, 130
+"""`cwi train`'s exit statuses besides 0 and 2 (bad input, as every command)."""
+
+
 def _train(stage: str, options: object) -> int:
-  from cwi.learning.train import describe, run_training
+  from cwi.learning.train import (
+    CheckpointWriteError,
+    TrainingInterrupted,
+    describe,
+    run_training,
+  )
 
   options.stage = stage  # type: ignore[attr-defined]
   try:
@@ -382,14 +391,22 @@ def _train(stage: str, options: object) -> int:
     print(
       f"error: training stopped: {err}; checkpoints written before it are kept", file=sys.stderr
     )
-    return 1
+    return EXIT_NAN
+  except TrainingInterrupted as err:
+    print(f"interrupted: {err}", file=sys.stderr)
+    return EXIT_INTERRUPTED
+  except CheckpointWriteError as err:
+    print(f"error: {err}", file=sys.stderr)
+    return EXIT_FAILED
   print(describe(result))
   return 0
 
 
 @dataclass
 class TrainTeacher:
-  """Train the privileged teacher (multi-critic PPO with dual AMP) on Cwi-Teacher-<Robot>."""
+  """Train the privileged teacher (multi-critic PPO with dual AMP) on Cwi-Teacher-<Robot>.
+  Exit status: 0 done, 1 a checkpoint not written (disk full), 2 bad input, 3 stopped on a NaN,
+  130 Ctrl-C (`cwi train --help` says more)."""
 
   options: Annotated[TrainOptions, tyro.conf.OmitArgPrefixes]
 
@@ -401,7 +418,10 @@ class TrainTeacher:
 class TrainStudent:
   """Distil a teacher into the deployable student (--variant deploy) or the joint-reference
   variant (--variant joint): multi-critic PPO on the teacher's rewards plus annealed BC toward the
-  teacher's actions (--distillation rl+bc | bc | rl); needs --teacher CKPT unless rl."""
+  teacher's actions (--distillation rl+bc | bc | rl); needs --teacher CKPT unless rl. Robot,
+  dataset, method and AMP mode left at their defaults come from the teacher's run. Exit status:
+  0 done, 1 a checkpoint not written (disk full), 2 bad input, 3 stopped on a NaN, 130 Ctrl-C
+  (`cwi train --help` says more)."""
 
   options: Annotated[TrainOptions, tyro.conf.OmitArgPrefixes]
 
@@ -417,7 +437,15 @@ TrainCommand = (
 
 @dataclass
 class Train:
-  """Train a CWI policy: logs, checkpoints, resume and a summary under --log-root."""
+  """Train a CWI policy: logs, checkpoints, resume and a summary under --log-root.
+
+  Exit status: 0 done; 1 a checkpoint could not be written (disk full; no temporary file is
+  left); 2 bad input (an option; a missing, damaged or mismatched --resume / --teacher
+  checkpoint: no run folder is made); 3 stopped on a NaN (the checkpoints before it are kept);
+  130 interrupted by Ctrl-C (a last checkpoint is saved). An option left at its default takes the
+  value of the --resume / --teacher run (robot, dataset, method, AMP mode); one given with
+  another value is an error naming both.
+  """
 
   command: TrainCommand
 
@@ -616,6 +644,9 @@ def main(argv: list[str] | None = None) -> int:
   )
   try:
     code = cmd.run()
+  except KeyboardInterrupt:
+    print("interrupted", file=sys.stderr)
+    return EXIT_INTERRUPTED
   except KeyError as err:
     print(f"error: {err.args[0]}", file=sys.stderr)
     return 2

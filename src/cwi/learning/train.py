@@ -1,24 +1,34 @@
 """`cwi train teacher|student`: a CWI task, the multi-critic learner, logs and checkpoints.
 
-A run lives in `<log_root>/<experiment>/<timestamp>[_<name>]/`: `params/env.yaml` and
-`params/agent.yaml` (the resolved cfgs, as mjlab's train writes them), tensorboard event files
+A run lives in `<log_root>/<experiment>/<timestamp>[_<name>]/` (a folder of its own: when that
+name is taken, `-2`, `-3`, ... is appended; an existing folder is never reused): `params/env.yaml`
+and `params/agent.yaml` (the resolved cfgs, as mjlab's train writes them), tensorboard event files
 (or wandb when chosen), `model_<it>.pt` every `save_interval` iterations and at the end (written
-atomically: a checkpoint is never half-written), and `summary.json` at the end. A NaN in the
-observations, rewards, actions or losses stops the run with the reason; the checkpoints written
-before it stay as they were.
+atomically: a checkpoint is never half-written, and holds only tensors and plain types, so
+`cwi.runs.load_checkpoint` reads it without running code), and `summary.json` at the end. A NaN
+in the observations, rewards, actions or losses stops the run with the reason
+(`FloatingPointError`); Ctrl-C saves a last checkpoint and stops it (`TrainingInterrupted`);
+either way the checkpoints written before stay and `summary.json` says why it stopped. A
+checkpoint that cannot be written (disk full) leaves no temporary file (`CheckpointWriteError`).
+A run whose setup fails (a damaged `--resume` or `--teacher` checkpoint) leaves no folder.
+
+What a `--resume` or `--teacher` checkpoint's run fixes comes from its `summary.json`
+(`RUN_FIXES`, `TEACHER_FIXES`): an option left at its `TrainOptions` default takes the run's
+value; one given with another value is an error naming both.
 """
 
 from __future__ import annotations
 
+import errno
 import math
 import os
+import shutil
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, fields, replace
 from datetime import datetime
 from pathlib import Path
 
-import torch
 from mjlab.rl import MjlabOnPolicyRunner, RslRlVecEnvWrapper
 from mjlab.tasks.registry import load_rl_cfg
 from mjlab.utils.os import dump_yaml
@@ -31,6 +41,16 @@ from cwi.files import write_json
 from cwi.learning.build import TEACHER_ACTOR_CFG
 from cwi.learning.config import active_reward_groups
 from cwi.learning.options import STUDENT_TASK_VARIANT, TrainOptions
+from cwi.runs import (
+  SUMMARY_FILE,
+  CheckpointError,
+  TrainedRun,
+  checkpoint_path,
+  last_checkpoint,
+  load_checkpoint,
+  one_line,
+  printable,
+)
 
 
 @dataclass
@@ -47,22 +67,74 @@ ENV_TERM_STATE = "cwi_env_term_state"
 """Checkpoint `infos` key: the state of the env's command terms that have one (`state_dict`)."""
 
 
+class CheckpointWriteError(OSError):
+  """A checkpoint could not be written (disk full, ...); its temporary file is removed."""
+
+
+class TrainingInterrupted(Exception):
+  """Ctrl-C stopped the run; `checkpoint` is the last one it saved (None if none was)."""
+
+  def __init__(self, message: str, checkpoint: Path | None) -> None:
+    super().__init__(message)
+    self.checkpoint = checkpoint
+
+
 class CwiRunner(MjlabOnPolicyRunner):
   """mjlab's runner, with atomic checkpoints that also carry the actor's model cfg (so a student
   run can rebuild its teacher from the checkpoint alone) and the state of the env's command terms
-  that keep one (a baseline's curriculum), restored on load."""
+  that keep one (a baseline's curriculum), restored on load. Checkpoints are read with
+  `load_checkpoint` (weights only: a crafted file cannot run code; a damaged one is one line)."""
 
   def save(self, path: str, infos: dict | None = None) -> None:
     infos = {**(infos or {}), TEACHER_ACTOR_CFG: self.cfg["actor"]}
     infos[ENV_TERM_STATE] = command_term_state(self.env.unwrapped)
     tmp = f"{path}.tmp"
-    super().save(tmp, infos)
-    os.replace(tmp, path)
+    try:
+      super().save(tmp, infos)
+      # What we write must be what we read: a weights-only load, checked before it counts.
+      load_checkpoint(tmp)
+      os.replace(tmp, path)
+    except OSError as err:
+      Path(tmp).unlink(missing_ok=True)
+      reason = err.strerror or os.strerror(err.errno or errno.EIO)
+      raise CheckpointWriteError(f"could not write checkpoint {path}: {reason}") from None
+    except RuntimeError as err:  # torch's zip writer reports a full disk this way.
+      Path(tmp).unlink(missing_ok=True)
+      raise CheckpointWriteError(
+        f"could not write checkpoint {path}: {one_line(err, 160)} (disk full?)"
+      ) from None
+    except BaseException:
+      Path(tmp).unlink(missing_ok=True)
+      raise
 
   def load(self, path: str, load_cfg=None, strict: bool = True, map_location=None) -> dict:
-    infos = super().load(path, load_cfg, strict, map_location)
+    # mjlab's and rsl_rl's load call torch.load with weights_only=False: read it safely here and
+    # do what they do with the dict.
+    saved = load_checkpoint(path, map_location=map_location or self.device)
+    where = printable(path, limit=400)
+    for key in ("actor_state_dict", "critic_state_dict"):
+      if not isinstance(saved.get(key), Mapping):
+        raise CheckpointError(f"{where}: not a cwi train checkpoint (no '{key}')")
+    actor = saved["actor_state_dict"]
+    # rsl-rl 4.x actor keys, as mjlab's load migrates them.
+    if "std" in actor:
+      actor["distribution.std_param"] = actor.pop("std")
+    if "log_std" in actor:
+      actor["distribution.log_std_param"] = actor.pop("log_std")
+    try:
+      load_iteration = self.alg.load(saved, load_cfg, strict)
+    except (KeyError, RuntimeError, ValueError, TypeError) as err:
+      raise CheckpointError(f"{where}: does not fit this run's learner: {one_line(err)}") from None
+    if load_iteration:
+      if not isinstance(saved.get("iter"), int):
+        raise CheckpointError(f"{where}: field 'iter': expected an integer iteration")
+      self.current_learning_iteration = saved["iter"]
+    infos = saved.get("infos") or {}
+    env_state = infos.get("env_state") or {}
+    if "common_step_counter" in env_state:
+      self.env.unwrapped.common_step_counter = int(env_state["common_step_counter"])
     manager = self.env.unwrapped.command_manager
-    for name, state in ((infos or {}).get(ENV_TERM_STATE) or {}).items():
+    for name, state in (infos.get(ENV_TERM_STATE) or {}).items():
       if name in manager.active_terms and hasattr(manager.get_term(name), "load_state_dict"):
         manager.get_term(name).load_state_dict(state)
     return infos
@@ -109,17 +181,103 @@ def agent_cfg(options: TrainOptions) -> dict:
   return asdict(cfg)
 
 
+RUN_FIXES = ("robot", "variant", "method", "dataset", "amp", "single_critic")
+"""What a `--resume` checkpoint's run fixes (its task, method, data and learner)."""
+TEACHER_FIXES = ("robot", "method", "dataset", "amp")
+"""What a `--teacher` checkpoint's run fixes for its student (robot and data: the student acts on
+the teacher's body and is rewarded by its discriminators; method and AMP mode: its stage)."""
+
+
+def given(options: TrainOptions, name: str) -> bool:
+  """Whether option `name` was given: it differs from the `TrainOptions` default (the rule by
+  which a run's own facts fill the options left at their defaults)."""
+  return getattr(options, name) != getattr(TrainOptions(), name)
+
+
+def take_from_run(options: TrainOptions, run: TrainedRun, what: str, names: tuple[str, ...]):
+  """`options` with each of `names` left at its default taken from `run`'s summary; a given one
+  that contradicts the run's is a ValueError naming both."""
+  recorded = run.options
+  changes = {}
+  for name in names:
+    if name not in recorded or (name == "variant" and run.stage == "teacher"):
+      continue
+    theirs, ours = recorded[name], getattr(options, name)
+    if not given(options, name):
+      changes[name] = theirs
+    elif not _same_option(name, ours, theirs):
+      flag = "--" + name.replace("_", "-")
+      raise ValueError(
+        f"{flag} {printable(ours)} contradicts {what} {printable(run.checkpoint, 400)}, whose run "
+        f"has {name} {printable(theirs)} ({printable(run.folder / SUMMARY_FILE, 400)}); leave "
+        f"{flag} out to take the run's"
+      )
+  known = {f.name for f in fields(TrainOptions)}
+  return replace(options, **{k: v for k, v in changes.items() if k in known})
+
+
+def _same_option(name: str, ours: object, theirs: object) -> bool:
+  if name == "dataset" and ours and theirs:
+    return Path(str(ours)).resolve() == Path(str(theirs)).resolve()
+  return ours == theirs
+
+
+def from_checkpoint_runs(options: TrainOptions) -> TrainOptions:
+  """`options` completed from the runs of `--resume` and `--teacher` (read and checked here,
+  before anything is built: a missing, damaged or mismatched checkpoint is one error)."""
+  if options.resume is not None:
+    run = _open_run("--resume", options.resume)
+    if run.summary is not None:
+      options = take_from_run(options, run, "--resume", RUN_FIXES)
+      if run.task != task_of(options):
+        raise ValueError(
+          f"--resume {printable(options.resume, 400)}: a checkpoint of {run.task}, this run "
+          f"trains {task_of(options)} (resume a run with its own stage and variant)"
+        )
+  if options.teacher is not None:
+    run = _open_run("--teacher", options.teacher)
+    if run.summary is not None:
+      if run.stage != "teacher":
+        raise ValueError(
+          f"--teacher {printable(options.teacher, 400)}: a checkpoint of {run.task}, not of a "
+          "teacher run (`cwi train teacher`)"
+        )
+      options = take_from_run(options, run, "--teacher", TEACHER_FIXES)
+  return options
+
+
+def _open_run(flag: str, checkpoint: str) -> TrainedRun:
+  try:
+    return TrainedRun.open(checkpoint)
+  except FileNotFoundError as err:
+    raise FileNotFoundError(f"{flag}: {err}") from None
+  except CheckpointError as err:
+    raise CheckpointError(f"{flag}: {err}") from None
+
+
+def new_run_dir(parent: Path, name: str) -> Path:
+  """A new folder `parent/name`, or `name-2`, `name-3`, ... when that one exists: made here, so
+  two runs started in the same second with the same name never share one."""
+  parent.mkdir(parents=True, exist_ok=True)
+  for n in range(1, 10_000):
+    path = parent / (name if n == 1 else f"{name}-{n}")
+    try:
+      path.mkdir()
+    except FileExistsError:
+      continue
+    return path
+  raise FileExistsError(f"{parent}: no free run folder name for {name}")
+
+
 def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> TrainResult:
   from cwi.variants import configure_agent, configure_env, stage_options
 
+  if options.num_envs < 1 or options.max_iterations < 1:
+    raise ValueError("num_envs and max_iterations must be at least 1")
+  options = from_checkpoint_runs(options)
   options = stage_options(options.method, options)
   if options.method != "cwi" and not options.run_name:
     options.run_name = options.method
-  if options.num_envs < 1 or options.max_iterations < 1:
-    raise ValueError("num_envs and max_iterations must be at least 1")
-  for path, what in ((options.resume, "--resume"), (options.teacher, "--teacher")):
-    if path is not None and not Path(path).is_file():
-      raise FileNotFoundError(f"{what}: checkpoint {path} does not exist")
   task = task_of(options)
   # The registered task's cfg (make_env_cfg), at these options' size, data and randomisation.
   env_cfg = make_env_cfg(
@@ -134,13 +292,14 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
   train_cfg = agent_cfg(options)
   configure_agent(options.method, train_cfg, options.stage)
   stamp = datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
-  run_dir = Path(options.log_root).resolve() / train_cfg["experiment_name"]
-  run_dir = run_dir / (f"{stamp}_{options.run_name}" if options.run_name else stamp)
+  experiment = Path(options.log_root).resolve() / train_cfg["experiment_name"]
+  run_dir = new_run_dir(experiment, f"{stamp}_{options.run_name}" if options.run_name else stamp)
   log(f"[cwi] {task}: {options.num_envs} envs on {options.device}, run {run_dir}")
 
-  env = CwiRlEnv(env_cfg, device=options.device)
-  wrapped = RslRlVecEnvWrapper(env, clip_actions=train_cfg.get("clip_actions"))
+  env = None
   try:
+    env = CwiRlEnv(env_cfg, device=options.device)
+    wrapped = RslRlVecEnvWrapper(env, clip_actions=train_cfg.get("clip_actions"))
     dump_yaml(run_dir / "params" / "env.yaml", asdict(env_cfg))
     dump_yaml(run_dir / "params" / "agent.yaml", train_cfg)
     runner = CwiRunner(wrapped, train_cfg, str(run_dir), options.device)
@@ -152,29 +311,57 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
       log(f"[cwi] resumed from {options.resume} at iteration {runner.current_learning_iteration}")
     elif options.stage == "student" and options.init_critic_from_teacher and options.teacher:
       _init_critic_from(runner, Path(options.teacher), log)
-    start = time.time()
+  except BaseException:
+    # Nothing was trained: no folder is left behind.
+    if env is not None:
+      env.close()
+    shutil.rmtree(run_dir, ignore_errors=True)
+    raise
+  updates = runner.alg.iteration
+  start = time.time()
+  stopped: BaseException | None = None
+  try:
     runner.learn(options.max_iterations, init_at_random_ep_len=True)
-    seconds = time.time() - start
+  except (KeyboardInterrupt, FloatingPointError) as err:
+    stopped = err
   finally:
-    env.close()
-  last = runner.current_learning_iteration
-  checkpoint = run_dir / f"model_{last}.pt"
+    seconds = time.time() - start
+    try:
+      if isinstance(stopped, KeyboardInterrupt) and runner.alg.iteration > updates:
+        # The policy after the last finished update, under the last finished iteration's name.
+        runner.save(str(checkpoint_path(run_dir, runner.current_learning_iteration)))
+    finally:
+      if runner.logger.writer is not None and stopped is not None:
+        runner.logger.stop_logging_writer()
+      env.close()
+  checkpoint = last_checkpoint(run_dir) if stopped is not None else None
+  checkpoint = checkpoint or checkpoint_path(run_dir, runner.current_learning_iteration)
   rewards, lengths = list(runner.logger.rewbuffer), list(runner.logger.lenbuffer)
   result = TrainResult(
     run_dir,
     checkpoint,
-    options.max_iterations,
+    runner.alg.iteration - updates,
     seconds,
     sum(rewards) / len(rewards) if rewards else None,
     sum(lengths) / len(lengths) if lengths else None,
   )
-  write_json(run_dir / "summary.json", _summary(task, options, result))
+  summary = _summary(task, options, result)
+  if stopped is not None:
+    summary["stopped"] = "interrupted" if isinstance(stopped, KeyboardInterrupt) else str(stopped)
+    summary["checkpoint"] = str(checkpoint) if checkpoint.is_file() else None
+  write_json(run_dir / SUMMARY_FILE, summary)
+  if isinstance(stopped, KeyboardInterrupt):
+    saved = checkpoint if checkpoint.is_file() else None
+    where = f"last checkpoint {saved}" if saved else "no checkpoint was written"
+    raise TrainingInterrupted(f"training interrupted; {where}; run {run_dir}", saved)
+  if stopped is not None:
+    raise stopped
   return result
 
 
 def _init_critic_from(runner: CwiRunner, teacher: Path, log: Callable[[str], None]) -> None:
   """Start the student's critic heads from the teacher's (same `critic` group and groups)."""
-  saved = torch.load(teacher, map_location=runner.device, weights_only=False)
+  saved = load_checkpoint(teacher, map_location=runner.device)
   try:
     runner.alg.critic.load_state_dict(saved["critic_state_dict"])
     log(f"[cwi] critic initialised from the teacher {teacher}")
