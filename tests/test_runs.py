@@ -192,3 +192,13 @@ def test_export_and_play_refuse_a_crafted_checkpoint(tmp_path, capsys, command) 
   err = capsys.readouterr().err.strip()
   assert err.startswith(f"error: {path}: refused") and "\n" not in err
   assert not marker.exists() and not (tmp_path / "out").exists()
+
+
+def test_the_run_module_imports_nothing_heavy() -> None:
+  """`cwi compare` and the CLI's help list runs without torch or mjlab."""
+  import subprocess
+  import sys
+
+  code = "import sys, cwi.runs\nprint(sorted(m for m in ('mjlab', 'torch') if m in sys.modules))"
+  done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+  assert done.returncode == 0 and done.stdout.strip() == "[]", done.stderr[-2000:]
