@@ -6,15 +6,12 @@ from collections.abc import Callable
 from functools import cache
 from typing import TYPE_CHECKING
 
+from cwi.robots.builtin import BUILTIN_DESCRIPTIONS
+
 if TYPE_CHECKING:
   from cwi.robots.spec import RobotSpec
 
 _FACTORIES: dict[str, Callable[[], RobotSpec]] = {}
-BUILTIN_DESCRIPTIONS: dict[str, str] = {
-  "oli": "LimX Oli (HU_D04_01), 31 DoF, 1.65 m, 52.9 kg; the CWI paper's robot",
-  "g1": "Unitree G1, 29 DoF (no neck: no head command), from mjlab's asset zoo",
-}
-"""The built-in robots' one-line descriptions (their specs use these), listed without building."""
 _BUILTIN = tuple(BUILTIN_DESCRIPTIONS)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from mjlab.actuator import BuiltinPositionActuatorCfg
 from mjlab.asset_zoo.robots.unitree_g1 import g1_constants as g1
 
-from cwi.robots import BUILTIN_DESCRIPTIONS
+from cwi.robots.builtin import BUILTIN_DESCRIPTIONS
 from cwi.robots.spec import (
   HAND_KEYPOINT_OFFSETS,
   LEG_PARTS,

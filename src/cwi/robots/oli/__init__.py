@@ -10,7 +10,7 @@ import mujoco
 from mjlab.actuator import BuiltinPositionActuatorCfg
 from mjlab.utils.spec_config import CollisionCfg
 
-from cwi.robots import BUILTIN_DESCRIPTIONS
+from cwi.robots.builtin import BUILTIN_DESCRIPTIONS
 from cwi.robots.spec import (
   ACTION_SCALE_EFFORT_FRACTION,
   HAND_KEYPOINT_OFFSETS,
