@@ -447,3 +447,17 @@ def test_a_metric_from_one_episode_has_no_interval():
   assert intervals["one"] is None
   lo, hi = intervals["two"]
   assert lo < hi
+
+
+def test_the_catalogue_names_every_summary_metric_once() -> None:
+  rng = np.random.default_rng(3)
+  record = _rollout_record(rng)
+  summary = metrics.summarize(**record, dt=0.02)
+  assert set(summary) <= set(metrics.CATALOGUE)
+  assert [n for n, m in metrics.CATALOGUE.items() if m.higher_is_better] == ["SR"]
+  assert {n for n, m in metrics.CATALOGUE.items() if m.locomotion} == {
+    "v_err",
+    "omega_err",
+    "h_err_mm",
+  }
+  assert all(info.name == name and info.unit for name, info in metrics.CATALOGUE.items())

@@ -12,7 +12,8 @@ import torch
 
 from cwi.cli import main
 from cwi.env.mdp import hand_frames_from_keypoints, kabsch_rotation
-from cwi.evaluation.protocol import METRIC_UNITS, EvalOptions, EvalProtocol, run_eval
+from cwi.evaluation.metrics import CATALOGUE
+from cwi.evaluation.protocol import EvalOptions, EvalProtocol, run_eval
 
 
 def test_hand_frames_are_recovered_from_their_keypoints() -> None:
@@ -55,7 +56,7 @@ def test_eval_runs_the_protocol_and_writes_its_json(tmp_path, oli_dataset, oli_t
   assert result["protocol"]["bootstrap"]["resamples"] == 1000
   assert result["protocol"]["bootstrap"]["seed"] == 0
   printed = capsys.readouterr().out
-  assert all(name in printed for name in METRIC_UNITS)
+  assert all(name in printed for name in CATALOGUE)
   assert "95 % CI" in printed and f"[{intervals['v_err'][0]:.4g}, " in printed
 
 

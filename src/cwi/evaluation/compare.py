@@ -33,16 +33,13 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from cwi import runs
+from cwi.evaluation.metrics import CATALOGUE
 from cwi.evaluation.protocol import (
-  METRIC_UNITS,
   STATISTICS_KEYS,
   EvalOptions,
   EvalProtocol,
   format_interval,
 )
-
-HIGHER_IS_BETTER = frozenset({"SR"})
-"""Metrics where a larger value is better; every other metric is an error (lower is better)."""
 
 COMPARISON_METRICS = ("SR", "p_err_mm", "R_err_rad", "v_err", "omega_err", "h_err_mm")
 """The radar chart's axes: the comparison study's metrics (all upper key bodies)."""
@@ -59,24 +56,9 @@ TABLE_COLUMNS = (
 )
 """Table II's columns in its order, with SR (not in the paper's table) first."""
 
-LOCOMOTION_COLUMNS = ("v_err", "omega_err", "h_err_mm")
-
 RANKED_WHEN_NOT_COMPARABLE = frozenset({"p_ee_mm", "R_ee_rad"})
 """The only columns ranked for a not-comparable row: Table II greys out (does not rank) all of
 w/o Distill's other cells, the locomotion ones and d_dtw / q_ddot_p95 too."""
-
-LABELS = {
-  "SR": "SR",
-  "p_err_mm": "p_err",
-  "R_err_rad": "R_err",
-  "p_ee_mm": "p_ee",
-  "R_ee_rad": "R_ee",
-  "v_err": "v_err",
-  "omega_err": "omega_err",
-  "h_err_mm": "h_err",
-  "q_ddot_p95": "q_ddot_p95",
-  "d_dtw": "d_dtw",
-}
 
 DAGGER = "†"
 
@@ -121,11 +103,16 @@ class MethodResult:
     return float(raw) if math.isfinite(raw) else None
 
 
+def higher_is_better(metric: str) -> bool:
+  """SR; every other metric is an error (lower is better). From `metrics.CATALOGUE`."""
+  info = CATALOGUE.get(metric)
+  return info is not None and info.higher_is_better
+
+
 def label(metric: str) -> str:
-  """A column / axis label with the unit, e.g. `h_err (mm)`."""
-  unit = METRIC_UNITS.get(metric)
-  name = LABELS.get(metric, metric)
-  return f"{name} ({unit})" if unit else name
+  """A column / axis label with the unit, e.g. `h_err (mm)` (`metrics.CATALOGUE`)."""
+  info = CATALOGUE.get(metric)
+  return f"{info.label} ({info.unit})" if info else metric
 
 
 def _metrics_json(path: Path) -> Path:
@@ -227,7 +214,7 @@ def normalise_intervals(
   """Each result's interval of `metric` under the same min-max map as its value (`normalise`),
   as (worse end, better end); None where the result has no interval or no value, or the map is
   not defined (all values equal). The ends may fall outside [0, 1]."""
-  scale = _scale([r.value(metric) for r in results], metric in HIGHER_IS_BETTER)
+  scale = _scale([r.value(metric) for r in results], higher_is_better(metric))
   out: list[tuple[float, float] | None] = []
   for result in results:
     interval = result.interval(metric)
@@ -260,7 +247,7 @@ def radar_chart(
   if len(metrics) < 3:
     raise ValueError(f"a radar chart needs at least 3 metrics, got {list(metrics)}")
   angles = np.linspace(0.0, 2.0 * np.pi, len(metrics), endpoint=False)
-  columns = {m: normalise([r.value(m) for r in results], m in HIGHER_IS_BETTER) for m in metrics}
+  columns = {m: normalise([r.value(m) for r in results], higher_is_better(m)) for m in metrics}
   bands = {m: normalise_intervals(results, m) for m in metrics}
   notes = [
     f"{r.name}: {m} n/a (skipped)"
@@ -310,7 +297,7 @@ def radar_chart(
             fontsize=7,
             color=color,
           )
-    arrows = ["↑" if m in HIGHER_IS_BETTER else "↓" for m in metrics]
+    arrows = ["↑" if higher_is_better(m) else "↓" for m in metrics]
     ax.set_xticks(angles)
     ax.set_xticklabels([f"{label(m)} {a}" for m, a in zip(metrics, arrows, strict=True)])
     ax.set_ylim(0.0, RADAR_TOP)
@@ -340,7 +327,7 @@ def best_rows(results: Sequence[MethodResult], metric: str) -> set[int]:
   finite = {i: v for i, v in values.items() if v is not None}
   if not finite:
     return set()
-  best = (max if metric in HIGHER_IS_BETTER else min)(finite.values())
+  best = (max if higher_is_better(metric) else min)(finite.values())
   return {i for i, v in finite.items() if v == best}
 
 
@@ -372,7 +359,7 @@ def best_significance(results: Sequence[MethodResult], metric: str) -> str | Non
   rest = [r.interval(metric) for r in others]
   if top is None or any(ci is None for ci in rest):
     return None
-  if metric in HIGHER_IS_BETTER:
+  if higher_is_better(metric):
     disjoint = all(top[0] > ci[1] for ci in rest if ci is not None)
   else:
     disjoint = all(top[1] < ci[0] for ci in rest if ci is not None)
@@ -415,7 +402,7 @@ def ablation_table(
     csv_rows.append(flat)
   lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
   lines += ["| " + " | ".join(row) + " |" for row in md_rows]
-  directions = ", ".join(label(m) for m in columns if m in HIGHER_IS_BETTER) or "none"
+  directions = ", ".join(label(m) for m in columns if higher_is_better(m)) or "none"
   lines += [
     "",
     f"**Bold**: best per column (higher is better for {directions}; lower otherwise). "

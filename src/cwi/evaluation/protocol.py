@@ -264,20 +264,6 @@ def provenance(checkpoint: Path) -> dict:
   return TrainedRun.open(checkpoint).provenance()
 
 
-METRIC_UNITS = {
-  "SR": "%",
-  "p_err_mm": "mm",
-  "R_err_rad": "rad",
-  "p_ee_mm": "mm",
-  "R_ee_rad": "rad",
-  "v_err": "m/s",
-  "omega_err": "rad/s",
-  "h_err_mm": "mm",
-  "q_ddot_p95": "rad/s^2",
-  "d_dtw": "rad",
-}
-
-
 def format_interval(interval: object) -> str:
   """`[lo, hi]` of a `metrics_ci95` entry, or "n/a" (none, or an older JSON without them)."""
   if not isinstance(interval, list | tuple) or len(interval) != 2:
@@ -294,8 +280,8 @@ def format_table(result: dict) -> str:
     f"{result['task']}  ({result['checkpoint']['path']})",
     f"{'metric':<12} {'value':>10} {'unit':<8} 95 % CI (bootstrap over {episodes} episodes)",
   ]
-  for name, unit in METRIC_UNITS.items():
+  for name, info in metrics.CATALOGUE.items():
     value = result["metrics"].get(name)
     text = "n/a" if value is None else f"{value:10.4g}"
-    lines.append(f"{name:<12} {text:>10} {unit:<8} {format_interval(intervals.get(name))}")
+    lines.append(f"{name:<12} {text:>10} {info.unit:<8} {format_interval(intervals.get(name))}")
   return "\n".join(lines)
