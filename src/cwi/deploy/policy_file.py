@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -194,8 +194,6 @@ class PolicyFile:
     path = Path(path)
     try:
       text = path.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-      raise
     except UnicodeDecodeError as err:
       raise PolicyFileError(f"{path}: not UTF-8 text (byte {err.start})") from None
     try:
@@ -504,8 +502,3 @@ def _hand_frame(r: _Reader, f: Any, where: str) -> HandFrame:
     body=r.string(f, "body", p, default="", empty=True),
     keypoint_offsets=tuple(tuple(float(v) for v in row) for row in offsets),  # type: ignore[misc]
   )
-
-
-def policy_joints_of(joints: Sequence[Mapping[str, Any]]) -> tuple[PolicyJoint, ...]:
-  """Typed joints from plain mappings (the exporter builds them from a RobotSpec)."""
-  return tuple(PolicyJoint(**dict(j)) for j in joints)
