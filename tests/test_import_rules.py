@@ -46,8 +46,6 @@ KNOWN_VIOLATIONS = {
   ("cwi.env.play", "cwi.runs"),
 }
 KNOWN_CYCLES = {
-  # datasets/__init__ builds the dataset from its own submodules (issue 16.8: a small surface).
-  frozenset({"cwi.datasets", "cwi.datasets.lower", "cwi.datasets.report", "cwi.datasets.upper"}),
   # The learner's build, its two algorithms and the run object (issue 16.4: cfgs parsed once).
   frozenset({"cwi.learning.build", "cwi.learning.dual_agent", "cwi.learning.mc_ppo", "cwi.runs"}),
 }

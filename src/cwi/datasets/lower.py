@@ -57,19 +57,16 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import yaml
 
-from cwi.datasets import (
+from cwi.datasets.clips import (
   MANIFEST_FILE,
   ClipError,
   ClipFile,
-  FeatureWriter,
-  Library,
   LoadedClip,
-  StackedClipsView,
-  atomic_folder,
   base_motion,
   find_clips,
   load_clip,
 )
+from cwi.datasets.library import FeatureWriter, Library, StackedClipsView, atomic_folder
 from cwi.features import LOWER_STATE_FEATURES, RESET_FEATURES
 from cwi.files import write_file_atomic
 

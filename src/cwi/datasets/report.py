@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from cwi.datasets import DATASET_FILE
+from cwi.datasets.clips import DATASET_FILE
 from cwi.datasets.lower import KINDS, LowerBodyLibrary
 from cwi.datasets.upper import PAPER_FRAMES, UpperBodyLibrary
 from cwi.files import write_file_atomic, write_json

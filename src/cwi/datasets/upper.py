@@ -50,18 +50,15 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from cwi.datasets import (
+from cwi.datasets.clips import (
   MANIFEST_FILE,
   ClipError,
   ClipFile,
-  FeatureWriter,
-  Library,
   LoadedClip,
-  StackedClipsView,
-  atomic_folder,
   base_motion,
   load_clip,
 )
+from cwi.datasets.library import FeatureWriter, Library, StackedClipsView, atomic_folder
 from cwi.geometry import in_frame, rot6d, wxyz_to_matrix
 
 if TYPE_CHECKING:
