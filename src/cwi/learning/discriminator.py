@@ -22,6 +22,7 @@ from torch import nn
 
 from cwi.env.data import ExpertWindows
 from cwi.env.rewards import amp_style_reward
+from cwi.learning.distributed import all_gather_rows, all_ranks_agree
 
 Sampler = Callable[[int], torch.Tensor]
 """An expert sampler: n -> (n, W, D) or (n, W*D) windows."""
@@ -340,7 +341,9 @@ class AmpStyle:
     log: dict[str, float] = {}
     for name, disc in self.discriminators.items():
       buffer = self.buffers[name]
-      if len(buffer) == 0:
+      # Skipped on every rank if empty on one: the steps below all-reduce, and a rank that skips
+      # alone would pair its next collective with another rank's gradient all-reduce.
+      if not all_ranks_agree(len(buffer) > 0, self.device):
         continue
       if self.frozen:
         with torch.no_grad():
@@ -359,7 +362,8 @@ class AmpStyle:
         optimizer.step()
         # After the step, so each loss saw one fixed normalisation; one call on both batches equals
         # two (the running moments merge exactly).
-        disc.update_normalizer(torch.cat([expert, policy]))
+        # Every rank's batches: the normalisers stay identical across ranks.
+        disc.update_normalizer(all_gather_rows(torch.cat([expert, policy])))
         for key, value in stats.items():
           sums[key] = sums[key] + value if key in sums else value
       with torch.no_grad():

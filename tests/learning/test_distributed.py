@@ -1,0 +1,76 @@
+"""Two gloo processes on the CPU: the AMP update keeps the ranks' discriminators identical, also
+when one rank's replay buffer is still empty (the skip must not desynchronise the all-reduce)."""
+
+from __future__ import annotations
+
+import datetime
+import os
+import socket
+from pathlib import Path
+
+import pytest
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+
+from cwi.learning.discriminator import AmpStyle
+from cwi.learning.distributed import all_ranks_agree, broadcast_module, ranks_from_env
+
+DIM = 6
+
+
+def _free_port() -> int:
+  with socket.socket() as s:
+    s.bind(("127.0.0.1", 0))
+    return s.getsockname()[1]
+
+
+def _worker(rank: int, world: int, port: int, out: str) -> None:
+  os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+  # A short timeout: a desynchronised collective fails the test instead of hanging it.
+  dist.init_process_group(
+    "gloo", rank=rank, world_size=world, timeout=datetime.timedelta(seconds=20)
+  )
+  torch.manual_seed(100 + rank)  # Each rank its own seed, as in training.
+  gen = torch.Generator().manual_seed(rank)
+  expert = {k: (lambda n, g=gen: torch.randn(n, DIM, generator=g)) for k in ("walk", "squat")}
+  amp = AmpStyle("dual", DIM, expert, hidden_dims=(8,), lr=1e-2, generator=gen)
+  for disc in amp.discriminators.values():
+    broadcast_module(disc)
+  windows = torch.randn(8, DIM, generator=gen) + rank
+  # Rank 0 only ever sees walking envs: its squat buffer stays empty.
+  squat = torch.zeros(8, dtype=torch.bool) if rank == 0 else torch.arange(8) % 2 == 0
+  amp.record(windows, squat)
+  amp.update(num_steps=2, batch_size=4)
+  torch.save({k: d.state_dict() for k, d in amp.discriminators.items()}, f"{out}/rank{rank}.pt")
+  dist.destroy_process_group()
+
+
+def test_amp_update_keeps_ranks_identical_with_an_empty_buffer(tmp_path: Path) -> None:
+  mp.spawn(_worker, args=(2, _free_port(), str(tmp_path)), nprocs=2, join=True)
+  states = [torch.load(tmp_path / f"rank{r}.pt") for r in range(2)]
+  for name in ("walk", "squat"):
+    for key, value in states[0][name].items():
+      assert torch.equal(value, states[1][name][key]), f"{name}.{key} differs across ranks"
+  # The walk D did train (both ranks had walk windows): not a trivially equal pair.
+  fresh = _fresh_walk_state()
+  assert any(not torch.equal(v, fresh[k]) for k, v in states[0]["walk"].items())
+
+
+def _fresh_walk_state() -> dict[str, torch.Tensor]:
+  torch.manual_seed(100)
+  gen = torch.Generator().manual_seed(0)
+  expert = {k: (lambda n, g=gen: torch.randn(n, DIM, generator=g)) for k in ("walk", "squat")}
+  return AmpStyle("dual", DIM, expert, hidden_dims=(8,)).discriminators["walk"].state_dict()
+
+
+def test_single_process_helpers_are_no_ops() -> None:
+  assert all_ranks_agree(False) is False and all_ranks_agree(True) is True
+  assert ranks_from_env().world_size >= 1
+
+
+def test_bad_rank_env_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+  monkeypatch.setenv("WORLD_SIZE", "2")
+  monkeypatch.setenv("RANK", "2")
+  with pytest.raises(ValueError, match="RANK 2"):
+    ranks_from_env()
