@@ -7,6 +7,7 @@ import datetime
 import os
 import socket
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
@@ -74,3 +75,57 @@ def test_bad_rank_env_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
   monkeypatch.setenv("RANK", "2")
   with pytest.raises(ValueError, match="RANK 2"):
     ranks_from_env()
+
+
+def _train_worker(rank: int, world: int, port: int, out: str, dataset: str) -> None:
+  from cwi.learning import train
+  from tests.helpers import small_run
+
+  os.environ.update(
+    MASTER_ADDR="127.0.0.1",
+    MASTER_PORT=str(port),
+    WORLD_SIZE=str(world),
+    RANK=str(rank),
+    LOCAL_RANK=str(rank),
+  )
+  learn = train.CwiRunner.learn
+
+  def learn_and_dump(self: train.CwiRunner, *args: Any, **kwargs: Any) -> None:
+    learn(self, *args, **kwargs)
+    alg = self.alg
+    # Parameters only: rsl_rl keeps each rank's own observation normalisers (not synced there).
+    state = {
+      name: {k: p.detach().clone() for k, p in m.named_parameters()}
+      for name, m in (("actor", alg.actor), ("critic", alg.critic))
+    }
+    if alg.amp is not None:
+      state["amp"] = {k: d.state_dict() for k, d in alg.amp.discriminators.items()}
+    torch.save(state, f"{out}/rank{rank}.pt")
+
+  train.CwiRunner.learn = learn_and_dump  # type: ignore[method-assign]
+  train.run_training(small_run(Path(out) / "logs", dataset, max_iterations=2), log=lambda _: None)
+
+
+def test_two_process_cpu_training_keeps_parameters_identical(tmp_path: Path, oli_dataset) -> None:
+  mp.spawn(
+    _train_worker, args=(2, _free_port(), str(tmp_path), str(oli_dataset)), nprocs=2, join=True
+  )
+  ranks = [torch.load(tmp_path / f"rank{r}.pt") for r in range(2)]
+  assert "amp" in ranks[0], "the teacher trains discriminators"
+  flat = [_flatten(r) for r in ranks]
+  assert flat[0].keys() == flat[1].keys()
+  for key, value in flat[0].items():
+    assert torch.equal(value, flat[1][key]), f"{key} differs across ranks"
+  # Only rank 0 writes a run folder (one, with its summary).
+  runs = list((tmp_path / "logs").glob("*/*"))
+  assert len(runs) == 1 and (runs[0] / "summary.json").is_file(), runs
+
+
+def _flatten(state: dict[str, Any], prefix: str = "") -> dict[str, torch.Tensor]:
+  out: dict[str, torch.Tensor] = {}
+  for k, v in state.items():
+    if isinstance(v, dict):
+      out.update(_flatten(v, f"{prefix}{k}."))
+    else:
+      out[f"{prefix}{k}"] = v
+  return out

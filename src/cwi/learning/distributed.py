@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.distributed as dist
@@ -73,3 +74,22 @@ def broadcast_module(module: nn.Module) -> None:
     return
   for t in module.state_dict().values():
     dist.broadcast(t, src=0)
+
+
+def configure_cpu_processes(runner: Any) -> None:
+  """rsl_rl's `OnPolicyRunner._configure_multi_gpu` for a CPU device: the same runner fields, but
+  gloo and no CUDA device check."""
+  ranks = ranks_from_env()
+  runner.gpu_world_size = ranks.world_size
+  runner.is_distributed = ranks.world_size > 1
+  runner.gpu_local_rank = ranks.local_rank if runner.is_distributed else 0
+  runner.gpu_global_rank = ranks.global_rank if runner.is_distributed else 0
+  if not runner.is_distributed:
+    runner.cfg["multi_gpu"] = None
+    return
+  runner.cfg["multi_gpu"] = {
+    "global_rank": ranks.global_rank,
+    "local_rank": ranks.local_rank,
+    "world_size": ranks.world_size,
+  }
+  init_cpu_process_group(ranks)

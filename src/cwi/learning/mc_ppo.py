@@ -32,6 +32,7 @@ from cwi.learning.advantages import (
 )
 from cwi.learning.bc import BcSchedule, bc_loss
 from cwi.learning.config import STYLE_GROUP
+from cwi.learning.distributed import broadcast_module
 from cwi.learning.storage import GroupedRolloutStorage
 
 VALUE_HEADS_KEY = "cwi_value_heads"
@@ -325,6 +326,13 @@ class MultiCriticPPO(PPO):
         group["lr"] = self.learning_rate
 
   # Checkpoints.
+
+  def broadcast_parameters(self) -> None:
+    # rsl_rl's syncs actor and critic only; the discriminators start from rank 0's too.
+    super().broadcast_parameters()
+    if self.amp is not None:
+      for disc in self.amp.discriminators.values():
+        broadcast_module(disc)
 
   def save(self) -> dict:
     saved = super().save()

@@ -23,6 +23,7 @@ import errno
 import math
 import os
 import shutil
+import tempfile
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, fields, replace
@@ -40,6 +41,7 @@ from cwi.env.tasks import parse_task_id, task_id
 from cwi.files import write_json
 from cwi.learning.build import TEACHER_ACTOR_CFG
 from cwi.learning.config import active_reward_groups
+from cwi.learning.distributed import configure_cpu_processes, ranks_from_env
 from cwi.learning.options import STUDENT_TASK_VARIANT, TrainOptions
 from cwi.runs import (
   SUMMARY_FILE,
@@ -84,6 +86,13 @@ class CwiRunner(MjlabOnPolicyRunner):
   run can rebuild its teacher from the checkpoint alone) and the state of the env's command terms
   that keep one (a baseline's curriculum), restored on load. Checkpoints are read with
   `load_checkpoint` (weights only: a crafted file cannot run code; a damaged one is one line)."""
+
+  def _configure_multi_gpu(self) -> None:
+    # rsl_rl's insists on cuda:<LOCAL_RANK> and NCCL; on the CPU (torchrun) use gloo instead.
+    if str(self.device).startswith("cuda"):
+      super()._configure_multi_gpu()
+    else:
+      configure_cpu_processes(self)
 
   def save(self, path: str, infos: dict | None = None) -> None:
     infos = {**(infos or {}), TEACHER_ACTOR_CFG: self.cfg["actor"]}
@@ -286,7 +295,9 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
     options.num_envs,
     randomization=RandomizationCfg(enabled=options.randomization),
   )
-  env_cfg.seed = options.seed
+  # Each process of a torchrun its own seed; only rank 0 writes the run folder.
+  rank = ranks_from_env().global_rank
+  env_cfg.seed = options.seed + rank
   env_cfg.commands["upper"].source = options.upper_reference
   configure_env(options.method, env_cfg, options.stage, training=True)
   train_cfg = agent_cfg(options)
@@ -294,6 +305,9 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
   stamp = datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
   experiment = Path(options.log_root).resolve() / train_cfg["experiment_name"]
   run_dir = new_run_dir(experiment, f"{stamp}_{options.run_name}" if options.run_name else stamp)
+  if rank > 0:
+    run_dir.rmdir()
+    run_dir = Path(tempfile.mkdtemp(prefix=f"cwi-rank{rank}-"))
   log(f"[cwi] {task}: {options.num_envs} envs on {options.device}, run {run_dir}")
 
   env = None
@@ -349,7 +363,10 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
   if stopped is not None:
     summary["stopped"] = "interrupted" if isinstance(stopped, KeyboardInterrupt) else str(stopped)
     summary["checkpoint"] = str(checkpoint) if checkpoint.is_file() else None
-  write_json(run_dir / SUMMARY_FILE, summary)
+  if rank == 0:
+    write_json(run_dir / SUMMARY_FILE, summary)
+  else:
+    shutil.rmtree(run_dir, ignore_errors=True)
   if isinstance(stopped, KeyboardInterrupt):
     saved = checkpoint if checkpoint.is_file() else None
     where = f"last checkpoint {saved}" if saved else "no checkpoint was written"
