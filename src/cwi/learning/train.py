@@ -304,10 +304,9 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
   configure_agent(options.method, train_cfg, options.stage)
   stamp = datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
   experiment = Path(options.log_root).resolve() / train_cfg["experiment_name"]
-  run_dir = new_run_dir(experiment, f"{stamp}_{options.run_name}" if options.run_name else stamp)
-  if rank > 0:
-    run_dir.rmdir()
-    run_dir = Path(tempfile.mkdtemp(prefix=f"cwi-rank{rank}-"))
+  name = f"{stamp}_{options.run_name}" if options.run_name else stamp
+  # Other ranks' folder is scratch (removed at the end): never one that rank 0's name could take.
+  run_dir = new_run_dir(experiment, name) if rank == 0 else Path(tempfile.mkdtemp(prefix="cwi-"))
   log(f"[cwi] {task}: {options.num_envs} envs on {options.device}, run {run_dir}")
 
   env = None
