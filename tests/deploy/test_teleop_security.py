@@ -93,6 +93,11 @@ def wait_for(predicate, timeout: float = 3.0) -> None:
     time.sleep(0.005)
 
 
+OPEN_TIMEOUT_S = 60.0
+"""A TLS WebSocket handshake on a loaded 2-core CI machine took over websockets' default 10 s once
+(the same test passes in 1.5 s alone): the tests check the rules, not the handshake's speed."""
+
+
 def get(url: str, context: ssl.SSLContext | None = None, cookie: str = ""):
   """(status, headers, body) of a GET, HTTP errors included."""
   request = urllib.request.Request(url, headers={"Cookie": cookie} if cookie else {})
@@ -119,7 +124,7 @@ def test_off_loopback_needs_tls_or_the_loud_opt_out(config, cert):
   ) as server:
     assert server.url.startswith("https://") and server.ws_url.startswith("wss://")
     assert server.warning == ""
-    with connect(server.ws_url, ssl=client_context(cert[0])) as ws:
+    with connect(server.ws_url, ssl=client_context(cert[0]), open_timeout=OPEN_TIMEOUT_S) as ws:
       ws.send(json.dumps(scripted_message(time.monotonic())))
       wait_for(lambda: server.counters["received"] == 1)
   # Loopback stays plain http with no flags at all (the newcomer's default).
@@ -154,7 +159,10 @@ def test_the_page_needs_the_token_then_a_cookie_carries_it(config, cert):
     assert get(f"{base}/", context, cookie=session)[0] == 200
     assert get(f"{base}/", context, cookie=f"{PAGE_COOKIE}=forged")[0] == 403
     ws_base = f"wss://127.0.0.1:{server.port}/ws"
-    with connect(ws_base, ssl=context, additional_headers={"Cookie": session}) as ws:
+    cookie_header = {"Cookie": session}
+    with connect(
+      ws_base, ssl=context, additional_headers=cookie_header, open_timeout=OPEN_TIMEOUT_S
+    ) as ws:
       ws.send(json.dumps(scripted_message(time.monotonic())))
       wait_for(lambda: server.counters["received"] == 1)
     with (
