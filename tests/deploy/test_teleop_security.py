@@ -204,8 +204,7 @@ def test_the_options_reach_the_server(config, tmp_path, cert):
 
 def test_sim2sim_passes_the_options_on(tmp_path, cert):
   from cwi.deploy.commands import DeployCommand
-  from cwi.deploy.sim2sim import Sim2simOptions
-  from cwi.deploy.sources import make_source
+  from cwi.deploy.sim2sim import Sim2simOptions, make_source
 
   policy = tmp_path / "policy.json"  # the teleop reads only its teleop fields
   policy.write_text(json.dumps(synthetic_metadata()))

@@ -31,10 +31,16 @@ from typing import Literal
 
 import numpy as np
 
-from cwi.deploy.commands import DeployCommand
+from cwi.deploy.commands import CommandSource, DeployCommand
 from cwi.deploy.policy_file import PolicyFile
 from cwi.deploy.scene import load_scene
-from cwi.deploy.sources import INTERACTIVE_SOURCES, make_source, nominal_command
+from cwi.deploy.sources import (
+  INTERACTIVE_SOURCES,
+  ConstantSource,
+  ScriptLimits,
+  ScriptSource,
+  nominal_command,
+)
 from cwi.deploy.video import open_video
 from cwi.files import write_json
 
@@ -98,6 +104,35 @@ class Sim2simOptions:
   teleop_keyfile: str | None = None
   teleop_insecure_no_tls: bool = False
   """Off loopback without TLS: the token and the stream cross the network in clear."""
+
+
+def make_source(
+  options: Sim2simOptions, meta_path: Path, policy: PolicyFile, nominal: DeployCommand
+) -> CommandSource:
+  """The command source `options.commands` names: nominal, keyboard, gamepad, teleop or a
+  script file."""
+  spec = options.commands
+  if spec == "nominal":
+    return ConstantSource(nominal)
+  if spec in INTERACTIVE_SOURCES:
+    try:  # Imported only when asked for: the headset server needs websockets.
+      from cwi.deploy.teleop import TeleopOptions, open_source
+    except ImportError as err:
+      raise ValueError(
+        f"--commands {spec} needs cwi.deploy.teleop, which cannot be imported ({err})"
+      ) from err
+    teleop = TeleopOptions(
+      policy=str(meta_path),
+      source="xr" if spec == "teleop" else spec,
+      host=options.teleop_host,
+      port=options.teleop_port,
+      token=options.teleop_token,
+      certfile=options.teleop_certfile,
+      keyfile=options.teleop_keyfile,
+      insecure_no_tls=options.teleop_insecure_no_tls,
+    )
+    return open_source(teleop)
+  return ScriptSource(spec, nominal, ScriptLimits.of(policy))
 
 
 # The export folder.

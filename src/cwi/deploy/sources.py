@@ -9,15 +9,12 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from cwi.deploy.commands import HAND_KEYPOINTS_SIZE, CommandSource, DeployCommand
+from cwi.deploy.commands import HAND_KEYPOINTS_SIZE, DeployCommand
 from cwi.deploy.policy_file import PolicyFile
-
-if TYPE_CHECKING:
-  from cwi.deploy.sim2sim import Sim2simOptions
 
 SCRIPT_FIELDS = ("t", "v_x", "v_y", "yaw_rate", "height", "neck", "hands")
 SCRIPT_RANGES = {
@@ -235,32 +232,3 @@ def _numbers(value: Any, n: int, where: str, broadcast: bool) -> np.ndarray:
   if not isinstance(value, list) or len(value) != n:
     raise ValueError(f"{where}: expected {n} numbers, got {value!r}")
   return np.array([_number(v, f"{where}[{k}]") for k, v in enumerate(value)])
-
-
-def make_source(
-  options: Sim2simOptions, meta_path: Path, policy: PolicyFile, nominal: DeployCommand
-) -> CommandSource:
-  """The command source `options.commands` names: nominal, keyboard, gamepad, teleop or a
-  script file."""
-  spec = options.commands
-  if spec == "nominal":
-    return ConstantSource(nominal)
-  if spec in INTERACTIVE_SOURCES:
-    try:  # Imported only when asked for: the headset server needs websockets.
-      from cwi.deploy.teleop import TeleopOptions, open_source
-    except ImportError as err:
-      raise ValueError(
-        f"--commands {spec} needs cwi.deploy.teleop, which cannot be imported ({err})"
-      ) from err
-    teleop = TeleopOptions(
-      policy=str(meta_path),
-      source="xr" if spec == "teleop" else spec,
-      host=options.teleop_host,
-      port=options.teleop_port,
-      token=options.teleop_token,
-      certfile=options.teleop_certfile,
-      keyfile=options.teleop_keyfile,
-      insecure_no_tls=options.teleop_insecure_no_tls,
-    )
-    return open_source(teleop)
-  return ScriptSource(spec, nominal, ScriptLimits.of(policy))
