@@ -35,9 +35,10 @@ FINE_PENETRATION_GAIN = 10.0
 """The ground penalty is this much stiffer at full rate than on the coarse level."""
 FINE_INITIAL_DAMPING = 0.1
 """The full-rate stage starts near its solution with a stiffer ground: short first steps."""
-FINE_MAX_REJECTED_STEPS = 2
-"""At full rate what is left of the cost is mostly in non-smooth terms (contacts switching) where
-more damping only buys millimetres: two failed steps end the stage."""
+FINE_MAX_REJECTED_STEPS = 4
+"""At full rate what is left of the cost is mostly in non-smooth terms (contacts switching), where
+more damping buys little: four failed steps (x10 damping each) end the stage. Two ended CMU 02_10
+on Oli with both soles still 17-24 mm above the ground in stance (cost 67.6; four: 60.6, 1.2 mm)."""
 COARSE_STRIDES = (2,)
 COARSE_MIN_FRAMES = 20
 """A coarse level is used only if it keeps at least this many frames."""
