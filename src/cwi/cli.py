@@ -19,11 +19,11 @@ from cwi.demo import DemoOptions  # noqa: E402
 from cwi.deploy.export import ExportOptions  # noqa: E402
 from cwi.deploy.sim2sim import Sim2simOptions  # noqa: E402
 from cwi.deploy.teleop import TeleopOptions  # noqa: E402
-from cwi.env.play import PlayOptions  # noqa: E402
 from cwi.evaluation.experiment import ExperimentOptions  # noqa: E402
 from cwi.evaluation.protocol import EvalOptions, EvalProtocol  # noqa: E402
 from cwi.learning.options import TrainOptions  # noqa: E402
 from cwi.robots import get_robot, robot_description, robot_names  # noqa: E402
+from cwi.scripts.play import PlayOptions  # noqa: E402
 
 if TYPE_CHECKING:
   from cwi.robots.spec import RobotSpec
@@ -233,8 +233,10 @@ class DatasetPropose:
   """Window length (s); shorter clips are taken whole."""
 
   def run(self) -> int:
-    from cwi.datasets.lower import propose_candidates
+    from cwi.datasets.lower import KINDS, propose_candidates
 
+    if self.kind not in KINDS:  # As propose_candidates says it; narrows the str to a Kind.
+      raise ValueError(f"kind must be one of {list(KINDS)}, got {self.kind!r}")
     proposal = propose_candidates(
       self.clips_dir,
       self.kind,
@@ -367,7 +369,7 @@ class Play:
   options: Annotated[PlayOptions, tyro.conf.OmitArgPrefixes]
 
   def run(self) -> int:
-    from cwi.env.play import run_play
+    from cwi.scripts.play import run_play
 
     return run_play(self.task, self.options)
 
@@ -377,12 +379,8 @@ EXIT_FAILED, EXIT_NAN, EXIT_INTERRUPTED = 1, 3, 130
 
 
 def _train(stage: str, options: object) -> int:
-  from cwi.learning.train import (
-    CheckpointWriteError,
-    TrainingInterrupted,
-    describe,
-    run_training,
-  )
+  from cwi.learning.runner import CheckpointWriteError
+  from cwi.scripts.train import TrainingInterrupted, describe, run_training
 
   options.stage = stage  # type: ignore[attr-defined]
   try:

@@ -12,6 +12,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TypedDict
 
 from cwi.files import write_file_atomic, write_json
 
@@ -30,11 +31,24 @@ class DemoOptions:
   seed: int = 0
 
 
+class _CommonTrainOptions(TypedDict):
+  """The `TrainOptions` fields the teacher and student runs share, typed per field so that
+  `TrainOptions(**common)` is checked as the keywords it stands for."""
+
+  robot: str
+  dataset: str
+  num_envs: int
+  device: str
+  seed: int
+  log_root: str
+  save_interval: int
+
+
 def run_demo(options: DemoOptions, log: Callable[[str], None] = print) -> dict:
   from cwi.env.data import ensure_synthetic_dataset
   from cwi.evaluation.protocol import EvalOptions, run_eval
   from cwi.learning.options import TrainOptions
-  from cwi.learning.train import describe, run_training
+  from cwi.scripts.train import describe, run_training
 
   out = Path(options.out).resolve()
   out.mkdir(parents=True, exist_ok=True)
@@ -47,7 +61,7 @@ def run_demo(options: DemoOptions, log: Callable[[str], None] = print) -> dict:
   log(f"[demo 1/4] synthetic dataset for {options.robot} (built once, then cached)")
   dataset = ensure_synthetic_dataset(options.robot)
   log(f"           {dataset}")
-  common = dict(
+  common = _CommonTrainOptions(
     robot=options.robot,
     dataset=str(dataset),
     num_envs=options.num_envs,

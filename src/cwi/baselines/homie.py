@@ -52,7 +52,7 @@ from __future__ import annotations
 import dataclasses
 import re
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar, runtime_checkable
 
 import torch
 from mjlab.managers.action_manager import ActionTerm, ActionTermCfg
@@ -65,6 +65,7 @@ from cwi.env.commands import (
   HEAD_COMMAND,
   LOCO_COMMAND,
   UPPER_COMMAND,
+  LocomotionCommandCfg,
   UpperReferenceCommand,
   UpperReferenceCommandCfg,
 )
@@ -143,19 +144,21 @@ class HomieUpperReferenceCommand(UpperReferenceCommand):
     if self.random_targets is None:
       raise ValueError("HOMIE*'s upper targets need commands['upper'].source = 'random_joints'")
     limits = torch.stack([self.random_targets.low, self.random_targets.high], dim=-1)
-    self.random_targets = HomieUpperTargets(
+    # The same sampler under its own type: the base class declares RandomUpperTargets | None.
+    self.curriculum = HomieUpperTargets(
       cfg.robot, limits, env.step_dt, self.num_envs, self.device, ratio=cfg.initial_ratio
     )
+    self.random_targets = self.curriculum
     self.ref = self._frames()
 
   def state_dict(self) -> dict[str, float]:
     """What a checkpoint keeps of this term, so `cwi train --resume` goes on with the
-    curriculum where it was (`cwi.learning.train.CwiRunner`)."""
-    return {"ratio": self.random_targets.ratio, "last_check": self.random_targets.last_check}
+    curriculum where it was (`cwi.learning.runner.CwiRunner`)."""
+    return {"ratio": self.curriculum.ratio, "last_check": self.curriculum.last_check}
 
   def load_state_dict(self, state: dict[str, float]) -> None:
-    self.random_targets.ratio = float(state["ratio"])
-    self.random_targets.last_check = int(state["last_check"])
+    self.curriculum.ratio = float(state["ratio"])
+    self.curriculum.last_check = int(state["last_check"])
 
 
 @dataclass(kw_only=True)
@@ -177,6 +180,15 @@ def ramp_up(
   return min(ratio + step, 1.0) if reward_fraction > threshold else ratio
 
 
+@runtime_checkable
+class CurriculumState(Protocol):
+  """What the curriculum term reads and moves on the upper command's sampler
+  (`HomieUpperTargets`)."""
+
+  ratio: float
+  last_check: int
+
+
 def upper_ratio_curriculum(
   env: ManagerBasedRlEnv,
   env_ids: torch.Tensor | slice,
@@ -187,7 +199,12 @@ def upper_ratio_curriculum(
   """Curriculum term: once per episode length, `ramp_up` on the envs resetting now, their
   episodes' mean `reward_term` per second over its weight (1 = perfect tracking throughout a full
   episode; an early fall counts as zero for the rest). Returns the ratio (logged)."""
-  targets: HomieUpperTargets = env.command_manager.get_term(UPPER_COMMAND).random_targets
+  targets = getattr(env.command_manager.get_term(UPPER_COMMAND), "random_targets", None)
+  if not isinstance(targets, CurriculumState):
+    raise TypeError(
+      "HOMIE*'s curriculum needs commands['upper'] on HOMIE's targets "
+      f"(HomieUpperReferenceCommandCfg), got {type(targets).__name__}"
+    )
   sums = env.reward_manager._episode_sums[reward_term][env_ids]
   if env.common_step_counter - targets.last_check >= env.max_episode_length and sums.numel() > 0:
     targets.last_check = env.common_step_counter
@@ -198,6 +215,13 @@ def upper_ratio_curriculum(
 
 
 # PD-controlled upper body.
+
+
+def _command(env: ManagerBasedRlEnv, name: str) -> torch.Tensor:
+  value = env.command_manager.get_command(name)
+  if value is None:
+    raise TypeError(f"HOMIE* needs the command {name!r}; the env has no command manager")
+  return value
 
 
 class CommandedJointTargets(ActionTerm):
@@ -227,9 +251,14 @@ class CommandedJointTargets(ActionTerm):
 
   def apply_actions(self) -> None:
     commands = self._env.command_manager
-    targets = commands.get_term(UPPER_COMMAND).joint_pos
+    upper = commands.get_term(UPPER_COMMAND)
+    if not isinstance(upper, UpperReferenceCommand):
+      raise TypeError(
+        f"the upper PD targets need an UpperReferenceCommand, got {type(upper).__name__}"
+      )
+    targets = upper.joint_pos
     if self.has_head:
-      targets = torch.cat([targets, commands.get_command(HEAD_COMMAND)], dim=-1)
+      targets = torch.cat([targets, _command(self._env, HEAD_COMMAND)], dim=-1)
     # As mjlab's joint position action: the encoder's bias is taken off every target.
     bias = self._entity.data.encoder_bias[:, self.joint_ids]
     self._entity.set_joint_position_target(targets - bias, joint_ids=self.joint_ids)
@@ -257,11 +286,24 @@ def knee_height_coupling(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> t
   q = robot.data.joint_pos[:, asset_cfg.joint_ids]
   limits = robot.data.soft_joint_pos_limits[:, asset_cfg.joint_ids]
   knee = (q - limits[..., 0]) / (limits[..., 1] - limits[..., 0])
-  goal = env.command_manager.get_command(LOCO_COMMAND)
+  goal = _command(env, LOCO_COMMAND)
   return knee_height_penalty(knee, mdp.base_height(env, robot) - goal[:, 3])
 
 
 # The method's hooks (`cwi.variants`).
+
+
+_Cfg = TypeVar("_Cfg")
+
+
+def _cfg(env_cfg: ManagerBasedRlEnvCfg, name: str, kind: type[_Cfg]) -> _Cfg:
+  """The task's command cfg `name`, checked to be the CWI cfg HOMIE* changes."""
+  cfg = env_cfg.commands[name]
+  if not isinstance(cfg, kind):
+    raise TypeError(
+      f"HOMIE* needs commands[{name!r}] to be a {kind.__name__}, got {type(cfg).__name__}"
+    )
+  return cfg
 
 
 def use_curriculum_targets(env_cfg: ManagerBasedRlEnvCfg) -> None:
@@ -289,8 +331,7 @@ def configure_env(env_cfg: ManagerBasedRlEnvCfg, stage: str, training: bool) -> 
   same way); for training also its targets and curriculum, forced squats, the squat reward and
   the hand payloads."""
   del stage  # Single stage.
-  upper = env_cfg.commands[UPPER_COMMAND]
-  spec = get_robot(upper.robot)
+  spec = get_robot(_cfg(env_cfg, UPPER_COMMAND, UpperReferenceCommandCfg).robot)
   # The shared action (same scales and offsets), on the lower joints only.
   env_cfg.actions["joint_pos"] = dataclasses.replace(
     env_cfg.actions["joint_pos"],
@@ -301,7 +342,7 @@ def configure_env(env_cfg: ManagerBasedRlEnvCfg, stage: str, training: bool) -> 
   if not training:
     return
   use_curriculum_targets(env_cfg)
-  env_cfg.commands[LOCO_COMMAND].forced_squat_share = FORCED_SQUAT_SHARE
+  _cfg(env_cfg, LOCO_COMMAND, LocomotionCommandCfg).forced_squat_share = FORCED_SQUAT_SHARE
   knees = tuple(j for j in spec.lower_joints if "knee" in j)
   env_cfg.rewards[KNEE_HEIGHT_TERM] = GroupedRewardTermCfg(
     func=knee_height_coupling,

@@ -43,23 +43,25 @@ variant), so HOVER* is scored on the inputs every other student gets.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import torch
 from mjlab.managers.observation_manager import ObservationTermCfg
 from mjlab.managers.scene_entity_config import SceneEntityCfg
 
 from cwi.env import rewards as cwi_rewards
-from cwi.env.cfg import proprio_terms
 from cwi.env.commands import (
   LOCO_COMMAND,
   UPPER_COMMAND,
   LocomotionCommand,
+  LocomotionCommandCfg,
   UpperReferenceCommand,
+  UpperReferenceCommandCfg,
 )
 from cwi.env.grouped import GroupedRewardTermCfg
 from cwi.env.masks import MASK_COMMAND, CommandMask, CommandMaskCfg
 from cwi.robots import get_robot
+from cwi.tasks.env_cfg import proprio_terms
 
 if TYPE_CHECKING:
   from mjlab.envs import ManagerBasedRlEnv, ManagerBasedRlEnvCfg
@@ -78,14 +80,33 @@ MASKED_COMMAND_TERM = "masked_command"
 MASK_TERM = "command_mask"
 
 
+_Term = TypeVar("_Term")
+
+
+def _term(env: ManagerBasedRlEnv, name: str, kind: type[_Term]) -> _Term:
+  """The env's command term `name`, checked to be the CWI term HOVER*'s terms read."""
+  term = env.command_manager.get_term(name)
+  if not isinstance(term, kind):
+    raise TypeError(
+      f"HOVER* needs commands[{name!r}] to be a {kind.__name__}, got {type(term).__name__}"
+    )
+  return term
+
+
+def _command(env: ManagerBasedRlEnv, name: str) -> torch.Tensor:
+  value = env.command_manager.get_command(name)
+  if value is None:
+    raise TypeError(f"HOVER* needs the command {name!r}; the env has no command manager")
+  return value
+
+
 def _upper(env: ManagerBasedRlEnv) -> UpperReferenceCommand:
-  return env.command_manager.get_term(UPPER_COMMAND)
+  return _term(env, UPPER_COMMAND, UpperReferenceCommand)
 
 
 def _follows(env: ManagerBasedRlEnv) -> torch.Tensor:
   """(N,) float: 1 where the episode tracks its clip's lower body, 0 for a box goal."""
-  loco: LocomotionCommand = env.command_manager.get_term(LOCO_COMMAND)
-  return loco.follows_reference.float()
+  return _term(env, LOCO_COMMAND, LocomotionCommand).follows_reference.float()
 
 
 # Observation and reward terms.
@@ -105,12 +126,12 @@ def reference_goal(env: ManagerBasedRlEnv) -> torch.Tensor:
 def masked_command(env: ManagerBasedRlEnv) -> torch.Tensor:
   """(N, 18 + 17 + 4 + 12 on Oli) HOVER's command vector times the episode's masks."""
   upper = _upper(env)
-  mask: CommandMask = env.command_manager.get_term(MASK_COMMAND)
+  mask = _term(env, MASK_COMMAND, CommandMask)
   full = torch.cat(
     [
       upper.hand_keypoints,
       upper.joint_pos,
-      env.command_manager.get_command(LOCO_COMMAND),
+      _command(env, LOCO_COMMAND),
       upper.ref["lower_joint_pos"],
     ],
     dim=-1,
@@ -120,7 +141,7 @@ def masked_command(env: ManagerBasedRlEnv) -> torch.Tensor:
 
 def command_mask(env: ManagerBasedRlEnv) -> torch.Tensor:
   """(N, M) the mask bits themselves (which commands are real and which are zeroed)."""
-  return env.command_manager.get_command(MASK_COMMAND)
+  return _command(env, MASK_COMMAND)
 
 
 def lower_dof_pos_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
@@ -132,15 +153,25 @@ def lower_dof_pos_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> tor
 # The method's hooks.
 
 
+def _cfg(env_cfg: ManagerBasedRlEnvCfg, name: str, kind: type[_Term]) -> _Term:
+  """The task's command cfg `name`, checked to be the CWI cfg HOVER* changes."""
+  cfg = env_cfg.commands[name]
+  if not isinstance(cfg, kind):
+    raise TypeError(
+      f"HOVER* needs commands[{name!r}] to be a {kind.__name__}, got {type(cfg).__name__}"
+    )
+  return cfg
+
+
 def configure_env(env_cfg: ManagerBasedRlEnvCfg, stage: str, training: bool) -> None:
   """HOVER*'s changes to a CWI task cfg, in place (see the module docstring)."""
   if stage not in ("teacher", "student"):
     raise ValueError(f"HOVER* stage must be 'teacher' or 'student', got {stage!r}")
-  upper = env_cfg.commands[UPPER_COMMAND]
+  upper = _cfg(env_cfg, UPPER_COMMAND, UpperReferenceCommandCfg)
   spec = get_robot(upper.robot)
   upper.full_body = True
   if training:
-    loco = env_cfg.commands[LOCO_COMMAND]
+    loco = _cfg(env_cfg, LOCO_COMMAND, LocomotionCommandCfg)
     loco.source, loco.reference_share = "mixed", REFERENCE_SHARE
   for name in ("teacher", "critic"):
     terms = env_cfg.observations[name].terms

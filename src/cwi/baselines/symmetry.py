@@ -201,7 +201,7 @@ class TaskMirror:
     sizes = (n, 3 * k, 6 * k, 9 * k, 18)
     if x.shape[-1] != sum(sizes):
       raise ValueError(f"upper_reference: {x.shape[-1]} values, expected {sum(sizes)} ({sizes})")
-    q, pos, rot6d, _, hands = torch.split(x, sizes, dim=-1)
+    q, pos, rot6d, _, hands = torch.split(x, list(sizes), dim=-1)
     pos = pos.reshape(*pos.shape[:-1], k, 3)
     rot = rot6d_to_matrix(rot6d.reshape(*rot6d.shape[:-1], k, 6))
     pos, rot = self.key_frames(pos, rot)
@@ -221,7 +221,7 @@ class TaskMirror:
   # Terms.
 
   def term(self, name: str) -> Mirror:
-    """The mirror of observation term `name` (a term of `cwi.env.cfg`'s groups)."""
+    """The mirror of observation term `name` (a term of `cwi.tasks.env_cfg`'s groups)."""
 
     def scale(factors: Sequence[float]) -> Mirror:
       return lambda x: x * torch.as_tensor(factors, dtype=x.dtype, device=x.device)
@@ -273,8 +273,10 @@ class EnvMirror:
   layouts: dict[str, list[tuple[str, int, int]]]
 
   def observations(self, obs: TensorDict) -> TensorDict:
-    # A TensorDict iterates over its batch, not its keys.
-    keys = list(obs.keys())
+    # A TensorDict iterates over its batch, not its keys. Its top-level keys are strs (typed as
+    # nested keys, str | tuple[str, ...]).
+    names = list(obs.keys())
+    keys = [k for k in names if isinstance(k, str)]
     unknown = [k for k in keys if k not in self.layouts]
     if unknown:
       raise KeyError(f"no observation layout for {unknown}; groups: {list(self.layouts)}")
@@ -344,7 +346,8 @@ def mirror_augmentation(
 ) -> tuple[TensorDict | None, torch.Tensor | None]:
   """rsl_rl's symmetry `data_augmentation_func`: [originals; mirror images] along the batch."""
   mirror = EnvMirror.of(env)
-  obs_out = None if obs is None else torch.cat([obs, mirror.observations(obs)], dim=0)
+  # TensorDict.cat is torch.cat on tensordicts, typed as returning one.
+  obs_out = None if obs is None else TensorDict.cat([obs, mirror.observations(obs)], dim=0)
   act_out = None if actions is None else torch.cat([actions, mirror.actions(actions)], dim=0)
   return obs_out, act_out
 

@@ -6,11 +6,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cwi.datasets.clips import CLIP_SUFFIX, DATASET_FILE, find_clips
 from cwi.datasets.library import atomic_folder
 from cwi.files import write_json
+
+if TYPE_CHECKING:
+  from cwi.datasets.lower import Kind
 
 
 @dataclass
@@ -44,9 +47,10 @@ def build_dataset(
   clips = find_clips(clips_dir)
   if not clips:
     raise FileNotFoundError(f"{clips_dir}: no {CLIP_SUFFIX} clip files")
+  manifests: tuple[tuple[Kind, str | Path | None], ...] = (("walk", walk), ("squat", squat))
   plans = {
     kind: plan_lower_library(manifest, clips, spec, kind)
-    for kind, manifest in (("walk", walk), ("squat", squat))
+    for kind, manifest in manifests
     if manifest is not None
   }
   with atomic_folder(out) as tmp:

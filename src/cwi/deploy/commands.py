@@ -1,6 +1,6 @@
 """The commands a deployed student acts on, and where they come from.
 
-`DeployCommand` is exactly what the student's command inputs hold in training (`cwi.env.cfg`):
+`DeployCommand` is exactly what the student's command inputs hold in training (`cwi.tasks.env_cfg`):
 `loco` is g_l = [v_x, v_y, yaw rate, base height] (the `loco_command` term), `head` the neck joint
 targets in the robot's `head_joints` order (the `head_command` term; empty on robots without a
 head) and `hand_keypoints` the 18-D hand keypoint triples in the robot's base frame (the

@@ -191,7 +191,7 @@ def write_scene(spec, folder: Path, asset_dirs: Sequence[Path] = ()) -> None:
 def _referenced_files(xml: Path) -> list[str]:
   import xml.etree.ElementTree as ET
 
-  return sorted({e.get("file") for e in ET.parse(xml).getroot().iter() if e.get("file")})
+  return sorted({f for e in ET.parse(xml).getroot().iter() if (f := e.get("file"))})
 
 
 def to_onnx(actor) -> bytes:
@@ -203,7 +203,8 @@ def to_onnx(actor) -> bytes:
   torch.onnx.export(
     model,
     model.get_dummy_inputs(),
-    buffer,
+    # torch types `f` as a path, but the TorchScript exporter (dynamo=False) writes to any file.
+    buffer,  # pyright: ignore[reportArgumentType]
     export_params=True,
     opset_version=18,
     input_names=model.input_names,
@@ -248,10 +249,10 @@ def policy_file(
   """The export's policy.json: the robot's joints, ranges and hand frames, training's fall limits
   and sensor noise, the observation layout, and the checkpoint's provenance."""
   from cwi.deploy.teleop.mapping import teleop_geometry
-  from cwi.env.cfg import FALL_HEIGHT_MARGIN_M, FALL_ORIENTATION_RAD
   from cwi.env.randomization import PROPRIO_NOISE
   from cwi.evaluation.protocol import provenance
   from cwi.robots import get_robot
+  from cwi.tasks.env_cfg import FALL_HEIGHT_MARGIN_M, FALL_ORIENTATION_RAD
 
   spec = get_robot(robot)
   policy = PolicyFile(
@@ -280,14 +281,14 @@ def policy_file(
     ),
     physics_dt_s=spec.physics_dt,
     decimation=spec.decimation,
-    command_ranges={k: tuple(v) for k, v in spec.command_ranges.as_dict().items()},
+    command_ranges={k: (lo, hi) for k, (lo, hi) in spec.command_ranges.as_dict().items()},
     onnx=onnx,
-    # Training's fall termination (cwi.env.cfg), which sim2sim stops on.
+    # Training's fall termination (cwi.tasks.env_cfg), which sim2sim stops on.
     fall=FallLimits(spec.feasible_base_height[0] - FALL_HEIGHT_MARGIN_M, FALL_ORIENTATION_RAD),
     base_body=spec.base_body,
     initial_base_height_m=spec.standing_base_height,
     hand_frames=tuple(
-      HandFrame(f.side, f.site, f.body, tuple(tuple(p) for p in f.keypoint_offsets))
+      HandFrame(f.side, f.site, f.body, tuple((x, y, z) for x, y, z in f.keypoint_offsets))
       for f in spec.hand_frames
     ),
     sensor_noise=dict(PROPRIO_NOISE),

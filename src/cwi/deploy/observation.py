@@ -1,7 +1,7 @@
 """The student's observation in numpy, from a plain MuJoCo `MjData`: the one place a deploy
 program (sim2sim, a robot's control loop) gets its observation code from.
 
-It ports the terms of `cwi.env.cfg` (mjlab's functions) one by one and lays them out as the
+It ports the terms of `cwi.tasks.env_cfg` (mjlab's functions) one by one and lays them out as the
 export's `policy.json` says (terms in order, each its `history` frames, oldest first):
 
   base_ang_vel       the IMU gyro sensor (mjlab `builtin_sensor`)

@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -43,6 +43,9 @@ from cwi.deploy.sources import (
 )
 from cwi.deploy.video import open_video
 from cwi.files import write_json
+
+if TYPE_CHECKING:
+  import onnxruntime
 
 LOG_FORMAT = "cwi.sim2sim_log"
 LOG_VERSION = 1
@@ -170,13 +173,22 @@ def open_onnx(path: Path, input_name: str, obs_size: int, num_actions: int):
   options.inter_op_num_threads = 1
   try:
     session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-    out = session.run(None, {input_name: np.zeros((1, obs_size), dtype=np.float32)})[0]
+    out = run_onnx(session, input_name, np.zeros((1, obs_size), dtype=np.float32))
   except Exception as err:
     first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
     raise ValueError(f"{path}: onnxruntime cannot run it as this policy ({first[:200]})") from None
   if out.shape != (1, num_actions):
     raise ValueError(f"{path}: outputs {out.shape}, policy.json says (1, {num_actions})")
   return session
+
+
+def run_onnx(session: onnxruntime.InferenceSession, input_name: str, x: np.ndarray) -> np.ndarray:
+  """The policy's output for the batch `x`: its first output, a dense array (onnxruntime types
+  an output as any of its value kinds: sparse tensors, sequences, maps)."""
+  out = session.run(None, {input_name: x})[0]
+  if not isinstance(out, np.ndarray):
+    raise TypeError(f"the policy's output is a {type(out).__name__}, not a dense tensor")
+  return out
 
 
 # The loop.
@@ -289,7 +301,7 @@ class Sim2sim:
       fall = f"base tilt {math.degrees(tilt):.0f} deg > {math.degrees(self.fall_tilt):.0f} deg"
     command = self.source.command(t)
     obs = self.observation(self.data, command, self.last_action)
-    action = self.session.run(None, {self.input_name: obs[None]})[0][0].astype(np.float64)
+    action = run_onnx(self.session, self.input_name, obs[None])[0].astype(np.float64)
     if not np.all(np.isfinite(action)):
       raise SimulationDiverged(f"t = {t:.2f} s: the policy output a non-finite action")
     self.last_action = action
@@ -331,12 +343,13 @@ def run_sim2sim(options: Sim2simOptions, log: Callable[[str], None] = print) -> 
     raise ValueError(f"video: size {options.video_size} and fps {options.video_fps} must be > 0")
   sim = Sim2sim(options)
   log_path = Path(options.log_file) if options.log_file else sim.folder / "sim2sim.json"
-  viewer = video = renderer = camera = None
+  viewer = None
+  recording = None  # (VideoOut, renderer, camera), opened together
   every = 1
   try:
     viewer = _open_viewer(sim) if options.mode == "window" else None
     if options.video:
-      video, renderer, camera = open_video(
+      recording = open_video(
         sim.model, sim.index.base_body, options.video, options.video_fps, options.video_size, log
       )
       every = max(1, round(1.0 / (options.video_fps * sim.dt)))
@@ -376,7 +389,8 @@ def run_sim2sim(options: Sim2simOptions, log: Callable[[str], None] = print) -> 
         sim.reset()
       if viewer is not None:
         viewer.sync()
-      if video is not None and (sim.steps - 1) % every == 0:
+      if recording is not None and (sim.steps - 1) % every == 0:
+        video, renderer, camera = recording
         renderer.update_scene(sim.data, camera)
         video.add(renderer.render())
       sim_t = sim.steps * sim.dt
@@ -398,13 +412,15 @@ def run_sim2sim(options: Sim2simOptions, log: Callable[[str], None] = print) -> 
     sim.close()
     if viewer is not None:
       viewer.close()
-    if video is not None:
+    if recording is not None:
+      video, renderer, _ = recording
       video.close()
       renderer.close()
   sim_time = sim.steps * sim.dt
   summary = _summary(records, falls, sim_time, wall, stopped)
   summary["diverged"] = diverged
-  if video is not None:
+  if recording is not None:
+    video = recording[0]
     summary["video"] = {"path": str(video.path), "frames": video.frames}
   write_json(
     log_path,

@@ -146,8 +146,7 @@ def load_result(path: str | Path, name: str | None = None) -> MethodResult:
     raise ValueError(f"{source}: not a readable metrics JSON ({err})") from err
   if not isinstance(data, dict) or not isinstance(data.get("metrics"), dict):
     raise ValueError(f"{source}: not a `cwi eval` metrics JSON (no 'metrics' object)")
-  checkpoint = data.get("checkpoint") if isinstance(data.get("checkpoint"), dict) else {}
-  protocol = data.get("protocol") if isinstance(data.get("protocol"), dict) else {}
+  checkpoint, protocol = _object(data, "checkpoint"), _object(data, "protocol")
   task = str(data.get("task") or "unknown")
   intervals = _intervals(source, data.get("metrics_ci95"))
   if not name:
@@ -157,6 +156,12 @@ def load_result(path: str | Path, name: str | None = None) -> MethodResult:
   return MethodResult(
     name, source, task, dict(data["metrics"]), protocol, checkpoint, intervals=intervals
   )
+
+
+def _object(data: dict, key: str) -> dict:
+  """`data[key]` where it is a JSON object, else {} (absent, or an older JSON's other value)."""
+  value = data.get(key)
+  return value if isinstance(value, dict) else {}
 
 
 def _intervals(source: Path, raw: object) -> dict[str, list[float] | None]:

@@ -24,15 +24,18 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, TypedDict
 
 import tyro
 
 from cwi.files import write_file_atomic, write_json
 
+if TYPE_CHECKING:
+  from cwi.learning.options import StudentVariant
+
 ABLATION_METHODS = ("cwi", "no-mc", "no-distill", "single-amp", "no-amp", "no-amass-up")
 COMPARISON_METHODS = ("cwi", "hover", "falcon", "homie")
-STUDENT_INTERFACE = {"ablation": "deploy", "comparison": "joint"}
+STUDENT_INTERFACE: dict[str, StudentVariant] = {"ablation": "deploy", "comparison": "joint"}
 """The student variant (`cwi train student --variant`) each study evaluates."""
 
 
@@ -173,10 +176,28 @@ def plan_markdown(plans: list[MethodPlan]) -> str:
   return "\n".join(["## Training plan", "", f"Rule: {BUDGET_RULE}.", "", *rows, ""])
 
 
+class _CommonTrainOptions(TypedDict):
+  """The `TrainOptions` fields every run of a study shares, typed per field so that
+  `TrainOptions(**common)` is checked as the keywords it stands for."""
+
+  robot: str
+  dataset: str
+  num_envs: int
+  num_steps_per_env: int
+  device: str
+  seed: int
+  log_root: str
+
+
+class _StageBudget(TypedDict):
+  max_iterations: int
+  save_interval: int
+
+
 def run_experiment(options: ExperimentOptions, log: Callable[[str], None] = print) -> dict:
   from cwi.evaluation import compare
   from cwi.evaluation.protocol import EvalProtocol
-  from cwi.learning import train
+  from cwi.scripts import train
   from cwi.variants import method
 
   study = ABLATION_METHODS if options.study == "ablation" else COMPARISON_METHODS
@@ -192,7 +213,7 @@ def run_experiment(options: ExperimentOptions, log: Callable[[str], None] = prin
   log(f"[experiment] {options.study}: training plan (before any training)")
   log(plan_md)
   write_file_atomic(out / "study" / "plan.md", plan_md)
-  common = dict(
+  common = _CommonTrainOptions(
     robot=options.robot,
     dataset=options.dataset,
     num_envs=options.num_envs,
@@ -202,7 +223,7 @@ def run_experiment(options: ExperimentOptions, log: Callable[[str], None] = prin
     log_root=str(out / "runs"),
   )
 
-  def stage_budget(plan: MethodPlan, stage: str) -> dict:
+  def stage_budget(plan: MethodPlan, stage: str) -> _StageBudget:
     n = plan.iterations_of(stage)
     return {"max_iterations": n, "save_interval": n}
 

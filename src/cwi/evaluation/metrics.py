@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -394,6 +394,31 @@ def lower_body_dtw_per_episode(
     if scores:
       per_episode[k] = float(np.mean(scores))
   return per_episode
+
+
+class MetricArrays(TypedDict):
+  """The per-step arrays of a rollout record that `summarize` and `episode_statistics` read,
+  named as their keywords (`cwi.evaluation.protocol.rollout` records them, (steps, envs, ...))."""
+
+  alive: np.ndarray
+  episode_id: np.ndarray
+  fell: np.ndarray
+  body_pos: np.ndarray
+  ref_body_pos: np.ndarray
+  body_rot: np.ndarray
+  ref_body_rot: np.ndarray
+  hand_pos: np.ndarray
+  ref_hand_pos: np.ndarray
+  hand_rot: np.ndarray
+  ref_hand_rot: np.ndarray
+  lin_vel_xy: np.ndarray
+  cmd_lin_vel_xy: np.ndarray
+  yaw_rate: np.ndarray
+  cmd_yaw_rate: np.ndarray
+  height: np.ndarray
+  cmd_height: np.ndarray
+  joint_pos: np.ndarray
+  lower_joint_pos: np.ndarray
 
 
 def summarize(

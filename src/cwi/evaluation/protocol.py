@@ -81,7 +81,7 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
   import torch
   from mjlab.rl import RslRlVecEnvWrapper
 
-  from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND
+  from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND, UpperReferenceCommand
   from cwi.env.data import library_paths
   from cwi.env.grouped import CwiRlEnv
 
@@ -111,12 +111,17 @@ def run_eval(options: EvalOptions, log: Callable[[str], None] = print) -> dict:
     steps = round(options.episode_s / base.step_dt)
     log(f"[eval] {task}: {episodes} episodes x {options.episode_s} s on {options.device}")
     record = rollout(env, policy, steps)
-    dataset = base.command_manager.get_term(UPPER_COMMAND).dataset
+    upper = base.command_manager.get_term(UPPER_COMMAND)
+    if not isinstance(upper, UpperReferenceCommand):
+      raise TypeError(f"{task}: commands['upper'] is a {type(upper).__name__}, not CWI's")
+    dataset = upper.dataset
   finally:
     env.close()
   clips = reference_clips(library_paths(dataset))
-  measured = {k: v for k, v in record.items() if k != "zero_velocity"}  # what the metrics read
-  scores = metrics.summarize(**measured, dt=base.step_dt)
+  # What the metrics read: the record bar the goal kind (zero_velocity, dtw_by_kind's).
+  measured = metrics.MetricArrays(**{k: v for k, v in record.items() if k != "zero_velocity"})
+  # d_dtw is None (JSON null) where no episode had a finite DTW distance.
+  scores: dict[str, float | None] = {**metrics.summarize(**measured, dt=base.step_dt)}
   dtw = dtw_by_kind(record, clips)
   scored = dtw[np.isfinite(dtw)]
   scores["d_dtw"] = float(scored.mean()) if scored.size else None

@@ -97,6 +97,8 @@ def euler_matrices(angles_deg: np.ndarray, order: str) -> np.ndarray:
     m[..., j, k2] = -s
     m[..., k2, j] = s
     result = m if result is None else result @ m
+  if result is None:
+    raise ValueError("euler_matrices: an empty axis order")
   return result
 
 

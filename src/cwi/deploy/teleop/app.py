@@ -98,8 +98,9 @@ def run_teleop(options: TeleopOptions, log: Callable[[str], None] = print) -> No
     else:
       note = "(test input: append ?test=1)"
     log(f"teleop page: {url}   {note}")
-    if getattr(source, "warning", ""):
-      log(source.warning)
+    warning = getattr(source, "warning", "")
+    if warning:
+      log(warning)
     log(f"Quest on USB: adb reverse tcp:{options.port} tcp:{options.port}, then open the page")
   period, start = 1.0 / options.rate_hz, time.monotonic()
   next_print = 0.0

@@ -345,7 +345,7 @@ class TeleopServer:
       return connection.respond(
         403, "missing or wrong token: open the page with ?token=<the --token cwi was given>\n"
       )
-    if url.path == WEBSOCKET_PATH:
+    if name is None:  # The WebSocket path (every other path without a file got its 404).
       return None
     path = STATIC_DIR / name
     response = connection.respond(200, path.read_text(encoding="utf-8"))

@@ -112,11 +112,12 @@ def _actuators() -> tuple[BuiltinPositionActuatorCfg, ...]:
 
 def make_oli_spec() -> RobotSpec:
   actuators = _actuators()
-  action_scale = {
-    p: ACTION_SCALE_EFFORT_FRACTION * a.effort_limit / a.stiffness
-    for a in actuators
-    for p in a.target_names_expr
-  }
+  action_scale: dict[str, float] = {}
+  for a in actuators:
+    if a.effort_limit is None:  # _actuators gives every group its motor's effort.
+      raise ValueError(f"Oli actuator {a.target_names_expr}: no effort limit for the action scale")
+    for p in a.target_names_expr:
+      action_scale[p] = ACTION_SCALE_EFFORT_FRACTION * a.effort_limit / a.stiffness
   return RobotSpec(
     name="oli",
     description=BUILTIN_DESCRIPTIONS["oli"],
