@@ -1,6 +1,8 @@
 """`cwi retarget` as a batch: resumable, atomic, per-file failures reported, exit status."""
 
 import json
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -148,3 +150,28 @@ def test_large_batches_show_the_worst_clips_and_statistics() -> None:
   assert "[mean]" in text and "[max]" in text and "FAILED /in/bad.bvh: broken" in text
   mean_row = next(line for line in text.splitlines() if line.startswith("[mean]"))
   assert "14.5" in mean_row  # mean of 0..29
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="workers are forked on Linux only")
+def test_forked_workers_start_with_the_parents_pipeline(
+  inputs: Path, tmp_path: Path, monkeypatch
+) -> None:
+  """Spawned workers each imported torch and mjlab and built the robot again (about 8 s each);
+  on Linux the parent builds it once and the forked workers inherit it."""
+  from cwi.retarget import batch
+  from cwi.retarget.pipeline import RetargetPipeline
+
+  builds = tmp_path / "builds.txt"
+  real_init = RetargetPipeline.__init__
+
+  def counting_init(self, *args, **kwargs) -> None:
+    with builds.open("a") as f:
+      f.write(f"{os.getpid()}\n")
+    real_init(self, *args, **kwargs)
+
+  monkeypatch.setattr(RetargetPipeline, "__init__", counting_init)
+  monkeypatch.setattr(batch, "_PIPELINE", None)
+  jobs = find_jobs([inputs / "good_a.bvh", inputs / "sub" / "good_b.bvh"], tmp_path / "out")
+  results = list(batch.run_batch(jobs, "g1", workers=2, fps=50.0, progress=False))
+  assert [r.status for r in results] == ["done", "done"], [r.error for r in results]
+  assert builds.read_text().split() == [str(os.getpid())]

@@ -178,8 +178,11 @@ def _busy_workers(parent: subprocess.Popen, out: Path, timeout_s: float = 180.0)
     assert parent.poll() is None, parent.communicate()
     assert time.monotonic() < deadline, "the workers did not start their jobs"
     time.sleep(0.2)
+  # Forked (Linux) or spawned workers; multiprocessing's resource tracker is not one.
   workers = [
-    c.pid for c in psutil.Process(parent.pid).children() if "spawn_main" in c.cmdline()[-2]
+    c.pid
+    for c in psutil.Process(parent.pid).children()
+    if not any("resource_tracker" in part for part in c.cmdline())
   ]
   assert len(workers) == 2
   return workers

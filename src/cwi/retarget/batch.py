@@ -15,10 +15,13 @@ import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cwi.files import write_json
 from cwi.motion.load import MOTION_SUFFIXES
+
+if TYPE_CHECKING:
+  from cwi.retarget.pipeline import RetargetPipeline
 
 SUMMARY_FILE = "summary.json"
 STALE_SUMMARY_S = 60.0
@@ -176,7 +179,7 @@ def remove_stale_temp_files(jobs: Iterable[Job]) -> list[Path]:
 
 
 # Worker side: one pipeline per process, built on first use.
-_PIPELINE: Any = None
+_PIPELINE: RetargetPipeline | None = None
 _OPTIONS: dict[str, Any] = {}
 _PR_SET_PDEATHSIG = 1
 PARENT_POLL_S = 0.5
@@ -208,7 +211,7 @@ def die_with_parent(parent_pid: int) -> None:
 
 
 def _init_worker(options: dict[str, Any]) -> None:
-  global _PIPELINE, _OPTIONS
+  global _OPTIONS
   if "parent_pid" in options:
     die_with_parent(options["parent_pid"])
     # Ctrl-C reaches every process of the terminal's group: the parent stops the workers, and
@@ -218,22 +221,40 @@ def _init_worker(options: dict[str, Any]) -> None:
 
   torch.set_num_threads(1)
   _OPTIONS = options
-  _PIPELINE = None
+
+
+def _pipeline() -> RetargetPipeline:
+  """This process's pipeline for the batch's robot and rate: built on first use, or inherited
+  from the parent (forked workers)."""
+  global _PIPELINE
+  from cwi.retarget.pipeline import RetargetPipeline as Pipeline
+
+  robot, fps = _OPTIONS["robot"], _OPTIONS["fps"]
+  if _PIPELINE is None or (_PIPELINE.robot_name, _PIPELINE.fps) != (robot, fps):
+    _PIPELINE = Pipeline(robot, fps=fps)
+  return _PIPELINE
+
+
+def _build_before_fork(options: dict[str, Any]) -> None:
+  """Build the pipeline in this (the parent) process, so that forked workers start with it:
+  importing torch and mjlab and building the robot took each spawned worker about 8 s. A
+  pipeline that cannot be built is left to the workers, whose every job then reports why."""
+  global _OPTIONS
+  _OPTIONS = options
+  with contextlib.suppress(Exception):  # reported per job by the workers, as without a fork
+    _pipeline()
 
 
 def _run_job(job: Job) -> JobResult:
-  global _PIPELINE
   start = time.perf_counter()
   try:
     from cwi.motion.load import load_human_motion
     from cwi.motion.presets import load_mapping
-    from cwi.retarget.pipeline import RetargetPipeline
 
-    if _PIPELINE is None:
-      _PIPELINE = RetargetPipeline(_OPTIONS["robot"], fps=_OPTIONS["fps"])
+    pipeline = _pipeline()
     mapping = load_mapping(_OPTIONS["mapping"]) if _OPTIONS.get("mapping") else None
     motion = load_human_motion(job.source, mapping, _OPTIONS.get("body_models"))
-    clip = _PIPELINE.retarget(motion)
+    clip = pipeline.retarget(motion)
     clip.save(job.output)
     return JobResult(
       str(job.source), str(job.output), "done", time.perf_counter() - start, clip.quality
@@ -291,13 +312,26 @@ def run_batch(
       # One BLAS/OpenMP thread per process: the cores go to processes, not to tiny matrix products.
       for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-      context = mp.get_context("spawn")
       options["parent_pid"] = os.getpid()
-      # Leaving the block terminates the pool, on Ctrl-C too.
-      with context.Pool(min(workers, len(todo)), _init_worker, (options,)) as pool:
-        for result in pool.imap_unordered(_run_job, todo):
-          bar.update()
-          yield result
+      # Linux forks the workers from a parent that built the pipeline (start-up in milliseconds);
+      # elsewhere fork is unsafe (macOS) or missing, and each spawned worker builds its own.
+      fork = sys.platform.startswith("linux")
+      if fork:
+        import torch
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # no OpenMP thread team in the parent to fork
+        _build_before_fork(options)
+      context = mp.get_context("fork" if fork else "spawn")
+      try:
+        # Leaving the block terminates the pool, on Ctrl-C too.
+        with context.Pool(min(workers, len(todo)), _init_worker, (options,)) as pool:
+          for result in pool.imap_unordered(_run_job, todo):
+            bar.update()
+            yield result
+      finally:
+        if fork:
+          torch.set_num_threads(threads)
   except KeyboardInterrupt:
     bar.close()
     print(
