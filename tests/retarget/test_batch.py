@@ -175,3 +175,24 @@ def test_forked_workers_start_with_the_parents_pipeline(
   results = list(batch.run_batch(jobs, "g1", workers=2, fps=50.0, progress=False))
   assert [r.status for r in results] == ["done", "done"], [r.error for r in results]
   assert builds.read_text().split() == [str(os.getpid())]
+
+
+def _thread_counts(job) -> object:
+  """A stand-in job: the largest BLAS / OpenMP thread pool this worker would use."""
+  from threadpoolctl import threadpool_info
+
+  from cwi.retarget.batch import JobResult
+
+  threads = max(pool["num_threads"] for pool in threadpool_info())
+  return JobResult(str(job.source), str(job.output), "done", quality={"threads": threads})
+
+
+def test_each_worker_uses_one_blas_thread(inputs: Path, tmp_path: Path, monkeypatch) -> None:
+  """Forked workers inherit the parent's BLAS pools (two threads each here): with two workers on
+  two cores the CMU batch took 12x the worker time until each worker was limited to one."""
+  from cwi.retarget import batch
+
+  monkeypatch.setattr(batch, "_run_job", _thread_counts)
+  jobs = find_jobs([inputs / "good_a.bvh", inputs / "sub" / "good_b.bvh"], tmp_path / "out")
+  results = list(batch.run_batch(jobs, "g1", workers=2, fps=50.0, progress=False))
+  assert [r.quality["threads"] for r in results] == [1, 1]

@@ -218,8 +218,12 @@ def _init_worker(options: dict[str, Any]) -> None:
     # workers that also took it would each print a traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
   import torch
+  from threadpoolctl import threadpool_limits
 
+  # One thread per worker: the cores go to processes, not to tiny matrix products. A forked
+  # worker inherits the parent's BLAS / OpenMP pools, sized before any variable here was set.
   torch.set_num_threads(1)
+  threadpool_limits(1)
   _OPTIONS = options
 
 
@@ -309,7 +313,7 @@ def run_batch(
     else:
       import multiprocessing as mp
 
-      # One BLAS/OpenMP thread per process: the cores go to processes, not to tiny matrix products.
+      # Spawned workers read these when they load BLAS / OpenMP (forked ones: `_init_worker`).
       for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
       options["parent_pid"] = os.getpid()
