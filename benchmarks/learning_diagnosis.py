@@ -225,9 +225,65 @@ def apply(overrides: list[tuple[list[str], Any]]) -> Callable[[Any], Any]:
   return patch
 
 
+def narrow_goal_box(box: dict[str, tuple[float, float]]) -> None:
+  """Sample the locomotion goals in the command box intersected with `box` (a curriculum's first
+  stage: e.g. base heights near standing); the robot's box itself (observations, clamps,
+  viewer) is left as it is."""
+  from dataclasses import replace
+
+  import cwi.env.commands as commands
+
+  original = commands.sample_locomotion_goals
+
+  def sample(num, ranges, zero_velocity_share, generator=None):
+    narrowed = {}
+    for name, (lo, hi) in box.items():
+      low, high = getattr(ranges, name)
+      narrowed[name] = (max(low, lo), min(high, hi))
+    return original(num, replace(ranges, **narrowed), zero_velocity_share, generator)
+
+  commands.sample_locomotion_goals = sample  # type: ignore[assignment]
+
+
+def parse_box(text: str) -> tuple[str, tuple[float, float]]:
+  name, sep, rng = text.partition("=")
+  lo, comma, hi = rng.partition(",")
+  if not sep or not comma:
+    raise argparse.ArgumentTypeError(f"{text!r}: expected FIELD=LOW,HIGH (base_height=0.7,0.9)")
+  return name, (float(lo), float(hi))
+
+
+def train_module() -> Any:
+  """`cwi train`'s module: cwi.scripts.train after the package restructuring, before it
+  cwi.learning.train (this script runs on either tree)."""
+  import importlib
+
+  try:
+    return importlib.import_module("cwi.scripts.train")
+  except ModuleNotFoundError:
+    return importlib.import_module("cwi.learning.train")
+
+
+def set_oli_effort_fraction(fraction: float) -> None:
+  """Oli's action scale = `fraction` x effort limit / stiffness (default 0.25, mjlab's G1 rule),
+  set before the robot spec is first built (it is cached), so the env, the reset writer and an
+  export in this process all see the same scale."""
+  import cwi.robots as robots
+  import cwi.robots.oli as oli
+
+  if robots.get_robot.cache_info().currsize:  # type: ignore[attr-defined]
+    raise RuntimeError("the robot spec was built before the action scale could be set")
+  oli.ACTION_SCALE_EFFORT_FRACTION = fraction  # type: ignore[attr-defined]
+
+
 def run_cwi(args: argparse.Namespace, rest: list[str]) -> None:
-  import cwi.scripts.train as train
+  if args.oli_effort_fraction is not None:
+    set_oli_effort_fraction(args.oli_effort_fraction)
   from cwi.cli import main as cwi_main
+
+  train = train_module()
+  if args.goal_box:
+    narrow_goal_box(dict(args.goal_box))
 
   agent_patch = apply(args.agent)
   env_patch = apply(args.env)
@@ -285,6 +341,20 @@ def main() -> None:
   p.add_argument("--trace-iterations", type=int, default=3, help="full KL / lr trace of these")
   p.add_argument("--agent", type=parse_override, action="append", default=[])
   p.add_argument("--env", type=parse_override, action="append", default=[])
+  p.add_argument(
+    "--goal-box",
+    type=parse_box,
+    action="append",
+    default=[],
+    help="cwi: sample goals in the box narrowed to FIELD=LOW,HIGH (lin_vel_x, lin_vel_y, "
+    "ang_vel_z, base_height); repeatable",
+  )
+  p.add_argument(
+    "--oli-effort-fraction",
+    type=float,
+    default=None,
+    help="cwi: Oli's action scale as this fraction of effort limit / stiffness (default 0.25)",
+  )
   p.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
   args = p.parse_args(argv)
   if args.threads:
