@@ -193,7 +193,7 @@ def main() -> dict:
   import mjlab.tasks  # noqa: F401  (registers mjlab's tasks)
   from mjlab.tasks.registry import list_tasks
 
-  import cwi.env.tasks  # noqa: F401  (registers the CWI tasks)
+  import cwi.tasks.registry  # noqa: F401  (registers the CWI tasks)
 
   unknown = [t for t in [BASELINE, *args.tasks] if t not in list_tasks()]
   if unknown:

@@ -33,8 +33,9 @@ import torch
 
 
 def train(sigma: float, args: argparse.Namespace, log_root: Path) -> dict:
-  import cwi.env.cfg as env_cfg_module
-  from cwi.learning.train import TrainOptions, run_training
+  import cwi.tasks.env_cfg as env_cfg_module
+  from cwi.learning.options import TrainOptions
+  from cwi.scripts.train import run_training
 
   # The task cfg reads the module constant when it is built: one run per value.
   default = env_cfg_module.BASE_HEIGHT_SIGMA_M
@@ -71,12 +72,12 @@ def evaluate(checkpoint: str, args: argparse.Namespace) -> dict:
   from mjlab.tasks.registry import load_rl_cfg
 
   from cwi.env import mdp
-  from cwi.env.cfg import ACTOR_GROUP, make_env_cfg
   from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND
   from cwi.env.grouped import CwiRlEnv
   from cwi.env.randomization import RandomizationCfg
-  from cwi.env.tasks import task_id
   from cwi.learning.build import load_actor
+  from cwi.tasks.env_cfg import make_env_cfg
+  from cwi.tasks.ids import ACTOR_GROUP, task_id
 
   cfg = make_env_cfg(
     args.robot, "teacher", args.dataset, args.eval_envs, randomization=RandomizationCfg(False)

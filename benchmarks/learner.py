@@ -77,9 +77,9 @@ def _obs(stage: str, n: int, device: str, gen: torch.Generator):
 
 
 def _cfg(config: str) -> dict:
-  """The registered Oli task's learner cfg (`cwi.env.tasks.rl_cfg`) as the runner's dict."""
-  from cwi.env.tasks import rl_cfg
+  """The registered Oli task's learner cfg (`cwi.tasks.rl_cfg.rl_cfg`) as the runner's dict."""
   from cwi.learning.build import without_unset_options
+  from cwi.tasks.rl_cfg import rl_cfg
 
   cfg = asdict(rl_cfg("oli", "student" if config == "student" else "teacher"))
   cfg["obs_groups"] = {k: list(v) for k, v in cfg["obs_groups"].items()}
@@ -298,7 +298,8 @@ def iteration_share(args: argparse.Namespace) -> dict:
   from rsl_rl.utils import logger as rsl_logger
 
   from cwi.learning.discriminator import AmpStyle
-  from cwi.learning.train import TrainOptions, run_training
+  from cwi.learning.options import TrainOptions
+  from cwi.scripts.train import run_training
 
   times: list[dict] = []
   amp_time = [0.0]

@@ -35,7 +35,8 @@ SETTINGS = {
 def throwaway_export(root: Path) -> Path:
   from cwi.deploy.export import ExportOptions, export_policy
   from cwi.env.data import ensure_synthetic_dataset
-  from cwi.learning.train import TrainOptions, run_training
+  from cwi.learning.options import TrainOptions
+  from cwi.scripts.train import run_training
 
   dataset = ensure_synthetic_dataset("oli", root / "dataset")
   run = run_training(

@@ -48,7 +48,7 @@ def g1_dataset(tmp_path_factory: pytest.TempPathFactory):
 def oli_teacher_run(tmp_path_factory: pytest.TempPathFactory, oli_dataset):
   """One `cwi train teacher` iteration on the synthetic Oli dataset (4 envs, CPU): a real run
   folder and checkpoint for the tests that consume one."""
-  from cwi.learning.train import run_training
+  from cwi.scripts.train import run_training
 
   options = small_run(tmp_path_factory.mktemp("teacher") / "logs", oli_dataset)
   return run_training(options, log=lambda _: None)

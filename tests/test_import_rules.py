@@ -22,33 +22,42 @@ FORBIDDEN: dict[str, set[str]] = {
     "datasets",
     "env",
     "learning",
+    "tasks",
     "evaluation",
     "deploy",
     "variants",
     "baselines",
     "runs",
+    "scripts",
   },
   # motion / retarget / datasets know nothing of env or training.
-  "motion": {"retarget", "datasets", "env", "learning", "evaluation", "baselines", "runs"},
-  "retarget": {"datasets", "env", "learning", "evaluation", "baselines", "runs"},
-  "datasets": {"env", "learning", "evaluation", "baselines", "runs"},
-  # env imports no learning, evaluation, variants or baselines.
-  "env": {"learning", "evaluation", "variants", "baselines", "deploy", "runs"},
+  "motion": {"retarget", "datasets", "env", "learning", "tasks", "evaluation", "baselines", "runs"},
+  "retarget": {"datasets", "env", "learning", "tasks", "evaluation", "baselines", "runs"},
+  "datasets": {"env", "learning", "tasks", "evaluation", "baselines", "runs"},
+  # env (the MDP's terms) imports no learning, task, evaluation, variants or baselines.
+  "env": {"learning", "tasks", "evaluation", "variants", "baselines", "deploy", "runs", "scripts"},
+  # The learner knows the env's reward groups and windows, not the tasks built from them, and
+  # opens checkpoint files through `cwi.checkpoints`, not through a run.
+  "learning": {"tasks", "evaluation", "variants", "baselines", "deploy", "runs", "scripts"},
+  # The task layer (as mjlab's tasks/) sits on env, learning, robots and datasets; the methods
+  # (variants, baselines), runs and the scripts sit above it.
+  "tasks": {"evaluation", "variants", "baselines", "deploy", "runs", "scripts"},
+  "checkpoints": {
+    "robots",
+    "motion",
+    "retarget",
+    "datasets",
+    "env",
+    "learning",
+    "tasks",
+    "runs",
+  },
   "geometry": {"robots", "motion", "retarget", "datasets", "env", "learning", "deploy"},
 }
 """Package -> the packages it must not import."""
 
-KNOWN_VIOLATIONS = {
-  # The task registration (rl cfgs) moves to a task layer above env and learning (issue 16.2).
-  ("cwi.env.tasks", "cwi.learning.bc"),
-  ("cwi.env.tasks", "cwi.learning.config"),
-  # `cwi play` opens a trained run; it moves up to the face level with the task layer (16.2).
-  ("cwi.env.play", "cwi.runs"),
-}
-KNOWN_CYCLES = {
-  # The learner's build, its two algorithms and the run object (issue 16.4: cfgs parsed once).
-  frozenset({"cwi.learning.build", "cwi.learning.dual_agent", "cwi.learning.mc_ppo", "cwi.runs"}),
-}
+KNOWN_VIOLATIONS: set[tuple[str, str]] = set()
+KNOWN_CYCLES: set[frozenset[str]] = set()
 
 DEPLOY_WITHOUT_TRAINING = ("observation", "sim2sim", "scene", "sources", "video", "policy_file")
 """deploy modules that a robot's computer runs: no training code, torch or mjlab."""

@@ -41,7 +41,7 @@ def test_a_cwi_module_may_be_what_imports_mjlab_first() -> None:
     "import cwi.robots.spec\n"
     "from cwi.robots import get_robot\n"
     "get_robot('g1')\n"
-    "from cwi.env.tasks import task_id\n"
+    "from cwi.tasks.registry import task_id\n"
     "from mjlab.tasks.registry import list_tasks\n"
     "print(task_id('g1', 'teacher') in list_tasks())"
   )

@@ -11,16 +11,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from cwi.runs import (
-  CheckpointError,
-  TrainedRun,
-  checkpoints_in,
-  last_checkpoint,
-  load_checkpoint,
-  metrics_file,
-  printable,
-  read_summary,
-)
+from cwi.checkpoints import CheckpointError, load_checkpoint, printable
+from cwi.runs import TrainedRun, checkpoints_in, last_checkpoint, metrics_file, read_summary
 
 
 def write_marker(path: str) -> None:

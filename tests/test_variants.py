@@ -75,8 +75,8 @@ def test_no_amass_up_trains_on_homie_s_curriculum_targets(oli_dataset) -> None:
   targets, starting next to q0 and widened by the reward-triggered ramp-up, not uniform draws over
   the joint limits from the first step; evaluation keeps M_u."""
   from cwi.baselines import homie
-  from cwi.env.cfg import make_env_cfg
   from cwi.env.commands import UPPER_COMMAND
+  from cwi.tasks.env_cfg import make_env_cfg
   from cwi.variants import configure_env
 
   for stage in ("teacher", "student"):
@@ -103,7 +103,8 @@ def test_no_amass_up_training_runs_the_curriculum(tmp_path, oli_dataset) -> None
   import torch
 
   from cwi.env.commands import UPPER_COMMAND
-  from cwi.learning.train import ENV_TERM_STATE, run_training
+  from cwi.learning.runner import ENV_TERM_STATE
+  from cwi.scripts.train import run_training
   from tests.helpers import small_run
 
   result = run_training(

@@ -3,9 +3,9 @@
 A run folder holds `model_<it>.pt` checkpoints, `summary.json` (the task and the options, written
 at the end) and, once `cwi eval` scored a checkpoint, `model_<it>.eval.json` next to it. Those
 conventions live here and nowhere else. `TrainedRun.open(checkpoint)` reads the checkpoint once,
-safely (`load_checkpoint`: tensors and plain types only, never code), and knows what the run
-fixes: task, robot, variant, method, dataset; it builds the env cfg a checkpoint is evaluated or
-played in (`env_cfg`) and its actor (`actor`).
+safely (`cwi.checkpoints.load_checkpoint`: tensors and plain types only, never code), and knows
+what the run fixes: task, robot, variant, method, dataset; it builds the env cfg a checkpoint is
+evaluated or played in (`env_cfg`, from `cwi.tasks`) and its actor (`actor`).
 
 This module imports neither torch nor mjlab at import time (`cwi compare` lists runs without them).
 """
@@ -14,15 +14,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-import pickle
 import platform
 import re
-import unicodedata
-import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
+
+from cwi.checkpoints import CheckpointError, load_checkpoint, printable
 
 if TYPE_CHECKING:
   from tensordict import TensorDict
@@ -31,29 +30,6 @@ SUMMARY_FILE = "summary.json"
 METRICS_SUFFIX = ".eval.json"
 CHECKPOINT_NAME = re.compile(r"model_(\d+)\.pt")
 EnvMode = Literal["eval", "play"]
-
-
-class CheckpointError(ValueError):
-  """A checkpoint or run file that cannot be used; the message names the file and what is wrong
-  (a ValueError, so the CLI prints it as one line and exits 2)."""
-
-
-def printable(text: object, limit: int = 120) -> str:
-  """`text` safe to print on a terminal: control characters (escape sequences included) shown as
-  `\\xNN`, cut after `limit` characters; a bad file's bytes never reach the terminal raw."""
-  out = []
-  for ch in str(text):
-    # Cc: C0/C1 controls (ESC starts a terminal sequence); Cf: bidi overrides and the like;
-    # Cs: lone surrogates (undecodable bytes of a file name).
-    bad = unicodedata.category(ch) in ("Cc", "Cf", "Cs")
-    out.append((f"\\x{ord(ch):02x}" if ord(ch) < 0x100 else f"\\u{ord(ch):04x}") if bad else ch)
-  text = "".join(out)
-  return text if len(text) <= limit else text[:limit] + "..."
-
-
-def one_line(text: object, limit: int = 300) -> str:
-  """`printable(text)` on one line: runs of whitespace (a traceback's newlines) as one space."""
-  return printable(" ".join(str(text).split()), limit)
 
 
 def checkpoint_path(folder: str | Path, iteration: int) -> Path:
@@ -82,49 +58,6 @@ def last_checkpoint(folder: str | Path) -> Path | None:
 def metrics_file(checkpoint: str | Path) -> Path:
   """Where `cwi eval` writes a checkpoint's metrics by default: `model_<it>.eval.json`."""
   return Path(checkpoint).with_suffix(METRICS_SUFFIX)
-
-
-def load_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, Any]:
-  """A checkpoint's dict, read with torch's weights-only unpickler: tensors and plain types
-  only, so a crafted file cannot run code. Anything else is a `CheckpointError` naming the file
-  and what is wrong (empty, truncated, not a checkpoint, needs code to load)."""
-  import torch
-
-  path = Path(path)
-  if not path.is_file():
-    raise FileNotFoundError(f"checkpoint {path} does not exist")
-  where = printable(path, limit=400)
-  try:
-    with path.open("rb") as f:
-      empty = not f.read(1)
-  except OSError as err:
-    raise CheckpointError(f"{where}: cannot read it ({err.strerror or 'I/O error'})") from None
-  if empty:
-    raise CheckpointError(f"{where}: empty file, not a checkpoint")
-  try:
-    saved = torch.load(path, map_location=map_location, weights_only=True)
-  except pickle.UnpicklingError as err:
-    needed = re.search(r"GLOBAL ([\w.]+)", str(err))
-    if needed:
-      raise CheckpointError(
-        f"{where}: refused: loading it would call {printable(needed.group(1))}, which a "
-        "weights-only load does not allow (a checkpoint holds only tensors and plain types)"
-      ) from None
-    raise CheckpointError(f"{where}: {_damaged(path)}") from None
-  except Exception:  # The file is readable: whatever torch's readers raise (EOF, OSError from
-    # the zip reader of a truncated file, index errors, ...) is damage.
-    raise CheckpointError(f"{where}: {_damaged(path)}") from None
-  if not isinstance(saved, dict):
-    raise CheckpointError(
-      f"{where}: holds a {type(saved).__name__}, expected a checkpoint (a dict of state dicts)"
-    )
-  return saved
-
-
-def _damaged(path: Path) -> str:
-  if zipfile.is_zipfile(path):
-    return "damaged: a zip archive, but not a readable PyTorch checkpoint"
-  return "not a readable PyTorch checkpoint (truncated, damaged or another kind of file)"
 
 
 def read_summary(folder: str | Path) -> dict[str, Any] | None:
@@ -207,7 +140,7 @@ class TrainedRun:
     summary = read_summary(path.parent)
     known = task or (summary or {}).get("task")
     if known is not None:
-      from cwi.env.tasks import parse_task_id
+      from cwi.tasks.ids import parse_task_id
 
       try:
         parse_task_id(known)
@@ -235,13 +168,13 @@ class TrainedRun:
 
   @property
   def robot(self) -> str:
-    from cwi.env.tasks import parse_task_id
+    from cwi.tasks.ids import parse_task_id
 
     return parse_task_id(self.require_task())[0]
 
   @property
   def variant(self) -> str:
-    from cwi.env.tasks import parse_task_id
+    from cwi.tasks.ids import parse_task_id
 
     return parse_task_id(self.require_task())[1]
 
@@ -254,7 +187,7 @@ class TrainedRun:
   @property
   def actor_group(self) -> str:
     """The observation group the task's actor reads."""
-    from cwi.env.cfg import ACTOR_GROUP
+    from cwi.tasks.ids import ACTOR_GROUP
 
     return ACTOR_GROUP[self.variant]
 
@@ -316,15 +249,15 @@ class TrainedRun:
     from cwi.variants import configure_env
 
     if mode == "eval":
-      from cwi.env.cfg import make_env_cfg
       from cwi.env.randomization import RandomizationCfg
+      from cwi.tasks.env_cfg import make_env_cfg
 
       off = RandomizationCfg(enabled=False)
       cfg = make_env_cfg(self.robot, self.variant, dataset or "", num_envs, randomization=off)
     elif mode == "play":
-      from mjlab.tasks.registry import load_env_cfg
+      from cwi.tasks.registry import registered_env_cfg
 
-      cfg = load_env_cfg(self.require_task(), play=True)
+      cfg = registered_env_cfg(self.require_task(), play=True)
       if dataset is not None:
         cfg.commands[UPPER_COMMAND].dataset = dataset
       if num_envs is not None:
@@ -347,13 +280,12 @@ class TrainedRun:
     mode on `device`; its model cfg from the checkpoint, else the task's registered one."""
     from dataclasses import asdict
 
-    from mjlab.tasks.registry import load_rl_cfg
-
     from cwi.learning.build import actor_from_checkpoint
+    from cwi.tasks.registry import registered_rl_cfg
 
     task = self.require_task()
     groups = groups if groups is not None else (self.actor_group,)
-    fallback = asdict(load_rl_cfg(task).actor)
+    fallback = asdict(registered_rl_cfg(task).actor)
     return actor_from_checkpoint(
       self.saved, self.checkpoint, obs, groups, num_actions, device, fallback
     )

@@ -101,7 +101,7 @@ def test_the_squat_penalty_couples_knee_bend_and_height_error() -> None:
 
 
 def test_the_method_s_env_changes_by_stage_and_mode(oli_dataset) -> None:
-  from cwi.env.cfg import make_env_cfg
+  from cwi.tasks.env_cfg import make_env_cfg
 
   evaluation = make_env_cfg("oli", "student_joint", oli_dataset, 4)
   homie.configure_env(evaluation, "student", training=False)
@@ -126,8 +126,8 @@ def homie_env(oli_dataset):
   """A 4-env HOMIE* training env of Oli (randomisation on)."""
   from mjlab.rl import RslRlVecEnvWrapper
 
-  from cwi.env.cfg import make_env_cfg
   from cwi.env.grouped import CwiRlEnv
+  from cwi.tasks.env_cfg import make_env_cfg
 
   cfg = make_env_cfg("oli", "student_joint", oli_dataset, 4)
   cfg.seed = 3
@@ -189,7 +189,7 @@ def test_the_mirror_of_the_env_s_observations_and_actions_is_an_involution(homie
 
 def test_homie_trains_two_iterations_and_is_evaluated(tmp_path, oli_dataset) -> None:
   from cwi.evaluation.protocol import EvalOptions, run_eval
-  from cwi.learning.train import run_training
+  from cwi.scripts.train import run_training
 
   options = small_run(
     tmp_path / "logs",
@@ -218,7 +218,7 @@ def test_homie_trains_two_iterations_and_is_evaluated(tmp_path, oli_dataset) -> 
   assert 0.0 <= scores["metrics"]["SR"] <= 100.0
   assert scores["metrics"]["p_err_mm"] is not None
   # The curriculum is in the checkpoint and `--resume` goes on from it (here a ratio of 0.35).
-  from cwi.learning.train import ENV_TERM_STATE
+  from cwi.learning.runner import ENV_TERM_STATE
 
   assert saved["infos"][ENV_TERM_STATE][UPPER_COMMAND]["ratio"] == 0.0
   saved["infos"][ENV_TERM_STATE][UPPER_COMMAND]["ratio"] = 0.35

@@ -13,13 +13,14 @@ import yaml
 
 from cwi.baselines import hover
 from cwi.datasets.lower import KINDS
-from cwi.env.cfg import STUDENT_HISTORY, make_env_cfg
 from cwi.env.commands import GOAL_FIELDS, LOCO_COMMAND, UPPER_COMMAND
 from cwi.env.grouped import term_groups
 from cwi.env.masks import MASK_COMMAND
 from cwi.env.randomization import RandomizationCfg
-from cwi.learning.train import TrainOptions, run_training
+from cwi.learning.options import TrainOptions
 from cwi.robots import get_robot
+from cwi.scripts.train import run_training
+from cwi.tasks.env_cfg import STUDENT_HISTORY, make_env_cfg
 from cwi.variants import configure_env, method, stage_options
 from tests.helpers import small_run
 

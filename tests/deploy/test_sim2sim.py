@@ -46,7 +46,7 @@ iterations; over 10 policy steps (40 physics steps) they drift ~1e-6 rad / 1e-5 
 def student_export(tmp_path_factory, oli_dataset) -> Path:
   """A one-iteration RL-only student (no teacher needed), exported with its scene."""
   from cwi.deploy.export import ExportOptions, export_policy
-  from cwi.learning.train import run_training
+  from cwi.scripts.train import run_training
 
   root = tmp_path_factory.mktemp("student")
   run = run_training(
@@ -63,8 +63,8 @@ def student_export(tmp_path_factory, oli_dataset) -> Path:
 @pytest.fixture(scope="module")
 def student_env(oli_dataset):
   """The student task's play env (no randomisation), one env on the CPU."""
-  from cwi.env.cfg import make_env_cfg
   from cwi.env.grouped import CwiRlEnv
+  from cwi.tasks.env_cfg import make_env_cfg
 
   cfg = make_env_cfg("oli", "student", dataset=oli_dataset, num_envs=1, play=True)
   env = CwiRlEnv(cfg, device="cpu")

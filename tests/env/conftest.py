@@ -5,9 +5,9 @@ from collections.abc import Callable
 import pytest
 from mjlab.envs import ManagerBasedRlEnvCfg
 
-from cwi.env.cfg import make_env_cfg
 from cwi.env.randomization import RandomizationCfg
 from cwi.env.resets import DataResetCfg
+from cwi.tasks.env_cfg import make_env_cfg
 
 
 def exact_env_cfg(robot: str, variant: str, dataset, num_envs: int) -> ManagerBasedRlEnvCfg:

@@ -14,7 +14,6 @@ from mjlab.utils.lab_api.math import matrix_from_quat
 
 from cwi.datasets.lower import AMP_WINDOW, KINDS
 from cwi.env import mdp
-from cwi.env.cfg import STUDENT_HISTORY
 from cwi.env.commands import (
   GOAL_FIELDS,
   HEAD_COMMAND,
@@ -27,6 +26,7 @@ from cwi.env.reference import rot6d_to_matrix_torch
 from cwi.env.rewards import PAPER_REWARD_TERMS
 from cwi.robots import get_robot
 from cwi.robots.spec import UPPER_KEY_ROLES
+from cwi.tasks.env_cfg import STUDENT_HISTORY
 
 NUM_ENVS = 4
 STEPS = 50

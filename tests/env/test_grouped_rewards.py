@@ -22,8 +22,8 @@ def test_each_term_declares_its_group_and_an_ungrouped_term_is_named() -> None:
   """The group lives with the term's cfg (a baseline declares its own where it adds it)."""
   from mjlab.managers.reward_manager import RewardTermCfg
 
-  from cwi.env.cfg import make_env_cfg
   from cwi.env.grouped import GroupedRewardTermCfg
+  from cwi.tasks.env_cfg import make_env_cfg
 
   rewards = make_env_cfg("oli", "teacher", num_envs=1).rewards
   groups = term_groups(rewards)

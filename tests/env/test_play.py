@@ -26,7 +26,7 @@ from cwi.env.commands import (
   UpperReferenceCommand,
 )
 from cwi.env.mdp import hand_keypoints_b
-from cwi.env.tasks import cwi_task_ids
+from cwi.tasks.ids import cwi_task_ids
 
 TASK = "Cwi-Teacher-Oli"
 

@@ -13,7 +13,6 @@ import torch
 from mjlab.envs import ManagerBasedRlEnv, ManagerBasedRlEnvCfg
 from mjlab.utils.noise import UniformNoiseCfg
 
-from cwi.env.cfg import make_env_cfg
 from cwi.env.randomization import (
   PRIVILEGED_PHYSICS_TERMS,
   PROPRIO_NOISE,
@@ -23,6 +22,7 @@ from cwi.env.randomization import (
   foot_geom_names,
 )
 from cwi.robots import get_robot
+from cwi.tasks.env_cfg import make_env_cfg
 
 SPEC = get_robot("oli")
 ON = RandomizationCfg()

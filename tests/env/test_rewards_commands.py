@@ -93,7 +93,7 @@ def test_height_kernel_scale_is_a_named_parameter_of_the_task() -> None:
   assert torch.isclose(
     base_height_reward(h, cmd), torch.tensor(math.exp(-0.01 / BASE_HEIGHT_SIGMA_M**2))
   )
-  from cwi.env.cfg import make_env_cfg
+  from cwi.tasks.env_cfg import make_env_cfg
 
   term = make_env_cfg("oli", "teacher", num_envs=1).rewards["base_height"]
   assert term.params["sigma"] == BASE_HEIGHT_SIGMA_M

@@ -11,10 +11,10 @@ import pytest
 import torch
 from mjlab.tasks.registry import list_tasks, load_env_cfg, load_rl_cfg
 
-from cwi.env.cfg import make_env_cfg
 from cwi.env.data import resolve_dataset
 from cwi.env.grouped import CwiRlEnv
-from cwi.env.tasks import cwi_task_ids, parse_task_id
+from cwi.tasks.env_cfg import make_env_cfg
+from cwi.tasks.ids import cwi_task_ids, parse_task_id
 
 TASKS = [
   "Cwi-Teacher-Oli",

@@ -143,7 +143,7 @@ def test_bad_inputs_name_what_is_wrong(tmp_path: Path) -> None:
 
 def test_plot_a_real_two_iteration_run(tmp_path: Path, oli_dataset: Path) -> None:
   from cwi.cli import main
-  from cwi.learning.train import run_training
+  from cwi.scripts.train import run_training
 
   result = run_training(
     small_run(tmp_path / "logs", oli_dataset, max_iterations=2), log=lambda _: None

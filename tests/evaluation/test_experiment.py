@@ -78,7 +78,7 @@ def test_the_study_is_the_command_s_first_argument(capsys) -> None:
 def _fake_training(calls: list, lines: list):
   """A `run_training` stand-in that records each call's stage, iterations and the log lines
   written before it, and returns a result without training."""
-  from cwi.learning.train import TrainResult
+  from cwi.scripts.train import TrainResult
 
   def run_training(options, log=print):
     calls.append(
@@ -98,7 +98,7 @@ def _fake_training(calls: list, lines: list):
 
 def test_every_method_gets_the_same_budget_planned_before_training(tmp_path, monkeypatch) -> None:
   import cwi.evaluation.compare as compare
-  import cwi.learning.train as train
+  import cwi.scripts.train as train
 
   calls: list[dict] = []
   lines: list[str] = []
@@ -140,7 +140,7 @@ def test_every_method_gets_the_same_budget_planned_before_training(tmp_path, mon
 def test_bad_budgets_are_refused_before_training(tmp_path, monkeypatch) -> None:
   import pytest
 
-  import cwi.learning.train as train
+  import cwi.scripts.train as train
 
   calls: list[dict] = []
   monkeypatch.setattr(train, "run_training", _fake_training(calls, []))

@@ -88,10 +88,10 @@ def test_d_dtw_scores_each_episode_with_the_goal_kind_it_started_with(
   the walk-clip score of the recorded episodes; the flag read after the rollout says squat."""
   from mjlab.managers.termination_manager import TerminationTermCfg
 
-  from cwi.env import cfg as env_cfg
   from cwi.env import commands
   from cwi.env.data import library_paths
   from cwi.evaluation import metrics, protocol
+  from cwi.tasks import env_cfg
 
   started = {"rollout": False}
   sample = commands.sample_locomotion_goals

@@ -16,10 +16,11 @@ import pytest
 import torch
 from mjlab.rl import MjlabOnPolicyRunner
 
+from cwi.checkpoints import load_checkpoint
 from cwi.cli import main
-from cwi.learning import train
 from cwi.learning.options import TrainOptions
-from cwi.runs import load_checkpoint
+from cwi.learning.runner import CheckpointWriteError, CwiRunner
+from cwi.scripts import train
 from tests.test_runs import crafted_checkpoint
 
 
@@ -144,9 +145,9 @@ def test_run_folders_are_never_shared(tmp_path) -> None:
   assert first != second and first.is_dir() and second.name == "2026-01-01_00-00-00_x-2"
 
 
-def _bare_runner() -> train.CwiRunner:
+def _bare_runner() -> CwiRunner:
   """A CwiRunner with just what `save` reads (no env, no learner)."""
-  runner = train.CwiRunner.__new__(train.CwiRunner)
+  runner = CwiRunner.__new__(CwiRunner)
   manager = SimpleNamespace(active_terms=[])
   runner.cfg = {"actor": {"class_name": "rsl_rl.models:MLPModel"}}
   runner.env = SimpleNamespace(unwrapped=SimpleNamespace(command_manager=manager))
@@ -163,7 +164,7 @@ def test_a_full_disk_leaves_no_temporary_file(tmp_path, monkeypatch, failure) ->
 
   monkeypatch.setattr(MjlabOnPolicyRunner, "save", save)
   path = tmp_path / "model_7.pt"
-  with pytest.raises(train.CheckpointWriteError, match=r"could not write checkpoint .*model_7\.pt"):
+  with pytest.raises(CheckpointWriteError, match=r"could not write checkpoint .*model_7\.pt"):
     _bare_runner().save(str(path))
   assert list(tmp_path.iterdir()) == []
 

@@ -78,7 +78,8 @@ def test_bad_rank_env_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _train_worker(rank: int, world: int, port: int, out: str, dataset: str) -> None:
-  from cwi.learning import train
+  from cwi.learning.runner import CwiRunner
+  from cwi.scripts.train import run_training
   from tests.helpers import small_run
 
   os.environ.update(
@@ -88,9 +89,9 @@ def _train_worker(rank: int, world: int, port: int, out: str, dataset: str) -> N
     RANK=str(rank),
     LOCAL_RANK=str(rank),
   )
-  learn = train.CwiRunner.learn
+  learn = CwiRunner.learn
 
-  def learn_and_dump(self: train.CwiRunner, *args: Any, **kwargs: Any) -> None:
+  def learn_and_dump(self: CwiRunner, *args: Any, **kwargs: Any) -> None:
     learn(self, *args, **kwargs)
     alg = self.alg
     # Parameters only: rsl_rl keeps each rank's own observation normalisers (not synced there).
@@ -102,8 +103,8 @@ def _train_worker(rank: int, world: int, port: int, out: str, dataset: str) -> N
       state["amp"] = {k: d.state_dict() for k, d in alg.amp.discriminators.items()}
     torch.save(state, f"{out}/rank{rank}.pt")
 
-  train.CwiRunner.learn = learn_and_dump  # type: ignore[method-assign]
-  train.run_training(small_run(Path(out) / "logs", dataset, max_iterations=2), log=lambda _: None)
+  CwiRunner.learn = learn_and_dump  # type: ignore[method-assign]
+  run_training(small_run(Path(out) / "logs", dataset, max_iterations=2), log=lambda _: None)
 
 
 def test_two_process_cpu_training_keeps_parameters_identical(tmp_path: Path, oli_dataset) -> None:

@@ -95,7 +95,7 @@ def test_dual_agents_learn_the_two_goal_task() -> None:
 def test_falcon_trains_evaluates_and_exports_on_oli(tmp_path, oli_dataset) -> None:
   from cwi.deploy.export import ExportOptions, export_policy
   from cwi.evaluation.protocol import EvalOptions, run_eval
-  from cwi.learning.train import run_training
+  from cwi.scripts.train import run_training
 
   options = small_run(
     tmp_path / "logs", oli_dataset, stage="student", method="falcon", max_iterations=2

@@ -13,9 +13,9 @@ from rsl_rl.storage import RolloutStorage
 from tensordict import TensorDict
 
 from cwi.learning.build import without_unset_options
-from cwi.learning.config import cwi_runner_cfg
 from cwi.learning.mc_ppo import MultiCriticPPO
 from cwi.learning.storage import TEACHER_ACTIONS_KEY, GroupedRolloutStorage
+from cwi.tasks.rl_cfg import cwi_runner_cfg
 
 DT = 0.1
 

@@ -72,7 +72,7 @@ def test_a_teacher_of_another_amp_mode_is_refused_by_name() -> None:
 def test_the_student_s_first_update_sees_the_teacher_s_discriminators(
   tmp_path, oli_dataset, oli_teacher_run, monkeypatch
 ) -> None:
-  from cwi.learning.train import run_training
+  from cwi.scripts.train import run_training
 
   seen: list[dict] = []
   update = mc_ppo.MultiCriticPPO.update

@@ -10,7 +10,8 @@ import torch
 
 from cwi.cli import main
 from cwi.learning.build import TEACHER_ACTOR_CFG
-from cwi.learning.train import TrainOptions, run_training
+from cwi.learning.options import TrainOptions
+from cwi.scripts.train import run_training
 from tests.helpers import small_run
 
 

@@ -1,6 +1,6 @@
 """The CWI env's terms as mjlab functions: robot-side quantities (in the frames the datasets use),
 observations, rewards, terminations and metrics. Reward kernels and weights live in
-`cwi.env.rewards`; the cfg that wires these up is `cwi.env.cfg`.
+`cwi.env.rewards`; the cfg that wires these up is `cwi.tasks.env_cfg`.
 """
 
 from __future__ import annotations

@@ -1,24 +1,30 @@
-"""Building `MultiCriticPPO` from rsl_rl's dict cfg and the env (what rsl_rl's runner calls as
-`construct_algorithm`): the models, the grouped storage, the discriminators on the env's M_l
-libraries, and for distillation the frozen teacher from its checkpoint."""
+"""Building a multi-critic learner from rsl_rl's dict cfg and the env: the models, the grouped
+storage, the discriminators on the env's M_l libraries, and for distillation the frozen teacher
+from its checkpoint. The algorithm classes call it from their `construct_algorithm` (what rsl_rl's
+runner calls), naming themselves; this module knows no algorithm class (no import cycle)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, get_args
+from typing import TYPE_CHECKING, Any, TypeVar, get_args
 
 from rsl_rl.env import VecEnv
 from rsl_rl.models import MLPModel
 from rsl_rl.utils import resolve_callable, resolve_obs_groups
 from tensordict import TensorDict
 
+from cwi.checkpoints import load_checkpoint, one_line, printable
 from cwi.learning.bc import BcSchedule
-from cwi.learning.config import active_reward_groups
+from cwi.learning.config import AMP_OBS, TEACHER_OBS_SET, active_reward_groups
 from cwi.learning.discriminator import AmpStyle
-from cwi.learning.mc_ppo import AMP_OBS, TEACHER_OBS_SET, MultiCriticPPO
 from cwi.learning.options import TeacherDiscriminators
 from cwi.learning.storage import GroupedRolloutStorage
+
+if TYPE_CHECKING:
+  from cwi.learning.mc_ppo import MultiCriticPPO
+
+A = TypeVar("A", bound="MultiCriticPPO")
 
 CWI_FIELDS = (
   "reward_groups",
@@ -40,9 +46,9 @@ def build_multi_critic_ppo(
   env: VecEnv,
   cfg: dict,
   device: str,
-  algorithm_class: type[MultiCriticPPO] = MultiCriticPPO,
+  algorithm_class: type[A],
   **algorithm_kwargs: Any,
-) -> MultiCriticPPO:
+) -> A:
   # rsl_rl's runner and logger read these back from the cfg (PPO resolves them to None when off).
   cfg["algorithm"]["rnd_cfg"] = None
   symmetry = cfg["algorithm"].setdefault("symmetry_cfg", None)
@@ -110,29 +116,6 @@ def build_multi_critic_ppo(
   )
 
 
-def build_dual_agent_ppo(obs: TensorDict, env: VecEnv, cfg: dict, device: str) -> MultiCriticPPO:
-  """FALCON*'s learner (`cwi.learning.dual_agent`): the runner cfg's actor and critic become
-  split models, one part per agent, so the run's checkpoints carry the split and `load_actor`
-  rebuilds it. The lower agent's actions are the robot's lower joints (first in CWI's action
-  order); `algorithm.num_lower_actions` sets their number for an env without a CWI robot."""
-  from cwi.env.commands import UPPER_COMMAND
-  from cwi.env.rewards import REWARD_GROUPS
-  from cwi.learning.dual_agent import DualAgentPPO, SplitMLPModel, agents_for
-  from cwi.robots import get_robot
-
-  num_lower = cfg["algorithm"].pop("num_lower_actions", None)
-  if num_lower is None:
-    num_lower = len(get_robot(env.unwrapped.cfg.commands[UPPER_COMMAND].robot).lower_joints)
-  cfg["algorithm"]["reward_groups"] = cfg["algorithm"].get("reward_groups") or REWARD_GROUPS
-  # The lower agent's heads are loco + style, or loco alone without AMP (FALCON* has none).
-  groups = value_head_groups(cfg)
-  agents = agents_for(num_lower, env.num_actions, groups)
-  split_model = f"{SplitMLPModel.__module__}:{SplitMLPModel.__name__}"
-  for key, parts in (("actor", [a.actions for a in agents]), ("critic", [a.heads for a in agents])):
-    cfg[key] = {**cfg[key], "class_name": split_model, "parts": [list(p) for p in parts]}
-  return build_multi_critic_ppo(obs, env, cfg, device, algorithm_class=DualAgentPPO, agents=agents)
-
-
 def value_head_groups(cfg: dict) -> tuple[str, ...]:
   """The groups of the learner's value heads for rsl_rl's dict cfg, derived from its
   `reward_groups` and AMP mode (`active_reward_groups`) and written back into the cfg, so what
@@ -198,8 +181,6 @@ def start_from_teacher_discriminators(
     raise ValueError(
       f"algorithm.amp.teacher_discriminators is {how!r}, expected one of {TEACHER_DISCRIMINATORS}"
     )
-  from cwi.runs import load_checkpoint
-
   path = Path(checkpoint)
   saved = load_checkpoint(path, map_location=device)
   state = teacher_amp_state(saved, path, mode)
@@ -272,9 +253,7 @@ def load_actor(
 ) -> MLPModel:
   """The actor of an rsl_rl checkpoint as a model on observation `groups`, in eval mode. Its
   model cfg comes from the checkpoint (`cwi train` stores it), else from `fallback_cfg`. The file
-  is read with `cwi.runs.load_checkpoint` (weights only: it cannot run code)."""
-  from cwi.runs import load_checkpoint
-
+  is read with `cwi.checkpoints.load_checkpoint` (weights only: it cannot run code)."""
   path = Path(checkpoint)
   saved = load_checkpoint(path, map_location=device)
   return actor_from_checkpoint(saved, path, obs, groups, num_actions, device, fallback_cfg)
@@ -290,8 +269,6 @@ def actor_from_checkpoint(
   fallback_cfg: dict | None = None,
 ) -> MLPModel:
   """`load_actor` on a checkpoint dict already read from `path` (named in the errors)."""
-  from cwi.runs import one_line, printable
-
   where = printable(path, limit=400)
   if not isinstance(saved.get("actor_state_dict"), Mapping):
     raise ValueError(f"{where}: not an rsl_rl checkpoint (no 'actor_state_dict')")

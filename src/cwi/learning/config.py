@@ -1,12 +1,13 @@
 """Configuration of CWI's learner, as dataclasses mjlab's runner turns into rsl_rl's dict cfg
 (`asdict`): `CwiPpoAlgorithmCfg` extends mjlab's PPO cfg with the multi-critic, AMP and BC fields
-and names `MultiCriticPPO` as the algorithm class."""
+and names `MultiCriticPPO` as the algorithm class. A task's runner cfg (network sizes, PPO
+constants) is task configuration: `cwi.tasks.rl_cfg`."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from mjlab.rl import RslRlModelCfg, RslRlOnPolicyRunnerCfg, RslRlPpoAlgorithmCfg
+from mjlab.rl import RslRlPpoAlgorithmCfg
 
 from cwi.env.rewards import REWARD_GROUPS
 from cwi.learning.bc import BcSchedule
@@ -14,6 +15,12 @@ from cwi.learning.options import AmpMode, TeacherDiscriminators
 
 STYLE_GROUP = "style"
 """The reward group the discriminators fill (the env leaves its column at zero)."""
+AMP_OBS = "amp"
+"""The observation group of the discriminators' lower-body window."""
+AMP_COND_OBS = "amp_cond"
+"""The observation group of the discriminators' routing flag (zero velocity command)."""
+TEACHER_OBS_SET = "teacher"
+"""The observation set the frozen teacher acts on in distillation."""
 
 
 def active_reward_groups(groups: tuple[str, ...] | list[str], amp_mode: str) -> tuple[str, ...]:
@@ -75,28 +82,3 @@ class CwiPpoAlgorithmCfg(RslRlPpoAlgorithmCfg):
   """lambda(it) of the BC term; set together with teacher_checkpoint."""
   rl_coef: float = 1.0
   """Weight of L_RL; 0 with a BC schedule is pure BC."""
-
-
-def cwi_runner_cfg(actor_group: str, experiment_name: str) -> RslRlOnPolicyRunnerCfg:
-  """mjlab's runner cfg with the CWI learner, `actor_group` as the policy's input and the
-  privileged `critic` group for the critic heads; network sizes and PPO constants as mjlab's G1
-  velocity task (the paper gives none)."""
-  return RslRlOnPolicyRunnerCfg(
-    obs_groups={"actor": (actor_group,), "critic": ("critic",), "teacher": ("teacher",)},
-    actor=RslRlModelCfg(
-      hidden_dims=(512, 256, 128),
-      obs_normalization=True,
-      distribution_cfg={
-        "class_name": "GaussianDistribution",
-        "init_std": 1.0,
-        "std_type": "scalar",
-      },
-    ),
-    critic=RslRlModelCfg(hidden_dims=(512, 256, 128), obs_normalization=True),
-    algorithm=CwiPpoAlgorithmCfg(entropy_coef=0.01),
-    experiment_name=experiment_name,
-    logger="tensorboard",
-    save_interval=50,
-    num_steps_per_env=24,
-    max_iterations=30_000,
-  )

@@ -26,6 +26,7 @@ from tensordict import TensorDict
 from torch.distributions import Normal, kl_divergence
 
 from cwi.learning.advantages import combine_advantages
+from cwi.learning.build import build_multi_critic_ppo, value_head_groups
 from cwi.learning.mc_ppo import MultiCriticPPO, clipped_surrogate
 
 
@@ -192,6 +193,26 @@ class DualAgentPPO(MultiCriticPPO):
 
   @staticmethod
   def construct_algorithm(obs: TensorDict, env: Any, cfg: dict, device: str) -> DualAgentPPO:
-    from cwi.learning.build import build_dual_agent_ppo
-
     return build_dual_agent_ppo(obs, env, cfg, device)
+
+
+def build_dual_agent_ppo(obs: TensorDict, env: Any, cfg: dict, device: str) -> DualAgentPPO:
+  """FALCON*'s learner (`cwi.learning.dual_agent`): the runner cfg's actor and critic become
+  split models, one part per agent, so the run's checkpoints carry the split and `load_actor`
+  rebuilds it. The lower agent's actions are the robot's lower joints (first in CWI's action
+  order); `algorithm.num_lower_actions` sets their number for an env without a CWI robot."""
+  from cwi.env.commands import UPPER_COMMAND
+  from cwi.env.rewards import REWARD_GROUPS
+  from cwi.robots import get_robot
+
+  num_lower = cfg["algorithm"].pop("num_lower_actions", None)
+  if num_lower is None:
+    num_lower = len(get_robot(env.unwrapped.cfg.commands[UPPER_COMMAND].robot).lower_joints)
+  cfg["algorithm"]["reward_groups"] = cfg["algorithm"].get("reward_groups") or REWARD_GROUPS
+  # The lower agent's heads are loco + style, or loco alone without AMP (FALCON* has none).
+  groups = value_head_groups(cfg)
+  agents = agents_for(num_lower, env.num_actions, groups)
+  split_model = f"{SplitMLPModel.__module__}:{SplitMLPModel.__name__}"
+  for key, parts in (("actor", [a.actions for a in agents]), ("critic", [a.heads for a in agents])):
+    cfg[key] = {**cfg[key], "class_name": split_model, "parts": [list(p) for p in parts]}
+  return build_multi_critic_ppo(obs, env, cfg, device, DualAgentPPO, agents=agents)

@@ -31,15 +31,13 @@ from cwi.learning.advantages import (
   normalize_per_group,
 )
 from cwi.learning.bc import BcSchedule, bc_loss
-from cwi.learning.config import STYLE_GROUP
+from cwi.learning.build import build_multi_critic_ppo
+from cwi.learning.config import AMP_COND_OBS, AMP_OBS, STYLE_GROUP
 from cwi.learning.distributed import broadcast_module
 from cwi.learning.storage import GroupedRolloutStorage
 
 VALUE_HEADS_KEY = "cwi_value_heads"
 """Checkpoint key: the groups of the critic's value heads, in order (["sum"] for one critic)."""
-AMP_OBS = "amp"
-AMP_COND_OBS = "amp_cond"
-TEACHER_OBS_SET = "teacher"
 
 
 def clipped_surrogate(advantages: torch.Tensor, ratio: torch.Tensor, clip: float) -> torch.Tensor:
@@ -375,9 +373,7 @@ class MultiCriticPPO(PPO):
 
   @staticmethod
   def construct_algorithm(obs: TensorDict, env: VecEnv, cfg: dict, device: str) -> MultiCriticPPO:
-    from cwi.learning.build import build_multi_critic_ppo
-
-    return build_multi_critic_ppo(obs, env, cfg, device)
+    return build_multi_critic_ppo(obs, env, cfg, device, MultiCriticPPO)
 
 
 def _env_columns(groups: tuple[str, ...], env_groups: tuple[str, ...] | None) -> torch.Tensor:

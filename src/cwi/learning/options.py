@@ -21,7 +21,7 @@ STUDENT_TASK_VARIANT = {"deploy": "student", "joint": "student_joint"}
 class TrainOptions:
   """`cwi train`'s options. An option counts as given when it differs from its default here: one
   left at its default takes the value of the `--resume` / `--teacher` run (robot, dataset,
-  method, ...; `cwi.learning.train.RUN_FIXES` / `TEACHER_FIXES`), one given with another value
+  method, ...; `cwi.scripts.train.RUN_FIXES` / `TEACHER_FIXES`), one given with another value
   is an error naming both."""
 
   stage: Stage = "teacher"

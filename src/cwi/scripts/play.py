@@ -3,6 +3,9 @@
 Mirrors mjlab's `run_play` (mjlab/scripts/play.py) on `CwiRlEnv` and the task's play cfg. Under a
 viewer the commands draw their debug markers and (viser) show their controls; `viewer="none"`
 steps the env headless and prints one summary line per second of sim time.
+
+A script at the face level (as mjlab's scripts): it opens a trained run (`cwi.runs`), so it sits
+above the task layer, the env and the learner.
 """
 
 from __future__ import annotations
@@ -74,7 +77,7 @@ def run_play(task: str, options: PlayOptions) -> int:
   a missing checkpoint a FileNotFoundError naming it (both before anything is built)."""
   # Imported here so that `cwi` can build its parser from `PlayOptions` without the env stack.
   from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND
-  from cwi.env.tasks import parse_task_id
+  from cwi.tasks.ids import parse_task_id
 
   parse_task_id(task)
   if options.agent is not None and options.checkpoint is not None:
@@ -87,14 +90,14 @@ def run_play(task: str, options: PlayOptions) -> int:
 
   import torch
   from mjlab.rl import RslRlVecEnvWrapper
-  from mjlab.tasks.registry import load_env_cfg, load_rl_cfg
   from mjlab.utils.torch import configure_torch_backends
 
   from cwi.env.grouped import CwiRlEnv
+  from cwi.tasks.registry import registered_env_cfg, registered_rl_cfg
 
   configure_torch_backends()
   device = options.device or ("cuda:0" if torch.cuda.is_available() else "cpu")
-  agent_cfg = load_rl_cfg(task)
+  agent_cfg = registered_rl_cfg(task)
   run = None
   if checkpoint is not None:
     from cwi.runs import TrainedRun
@@ -104,7 +107,7 @@ def run_play(task: str, options: PlayOptions) -> int:
     run = TrainedRun.open(checkpoint, task)
     env_cfg = run.env_cfg("play", options.num_envs, options.dataset)
   else:
-    env_cfg = load_env_cfg(task, play=True)
+    env_cfg = registered_env_cfg(task, play=True)
     if options.dataset is not None:
       env_cfg.commands[UPPER_COMMAND].dataset = options.dataset
     if options.num_envs is not None:

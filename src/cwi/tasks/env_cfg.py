@@ -1,17 +1,16 @@
-"""The CWI task cfgs (docs/env.md): one builder for the teacher, the deployable student (hand
+"""The CWI tasks' env cfgs (docs/env.md): one builder for the teacher, the deployable student (hand
 keypoints only) and the student-joint comparison variant, on any robot with a `RobotSpec`.
 
 Every variant computes the same privileged groups (`teacher`, `critic`, `amp`, `amp_cond`), so a
 student env can run the teacher for distillation; the variants differ in the actor's group.
 Weights of the paper's task terms come from `cwi.env.rewards`; everything marked "ours" is not
-given by the paper.
+given by the paper. The term functions these cfgs name are the MDP's, in `cwi.env`.
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Literal
 
 from mjlab.envs import ManagerBasedRlEnvCfg
 from mjlab.envs import mdp as envs_mdp
@@ -41,15 +40,8 @@ from cwi.env.randomization import PRIVILEGED_PHYSICS_TERMS, RandomizationCfg, ap
 from cwi.env.rewards import BASE_HEIGHT_SIGMA_M, PAPER_REWARD_TERMS
 from cwi.robots import get_robot
 from cwi.robots.spec import UPPER_KEY_ROLES, RobotSpec
+from cwi.tasks.ids import VARIANTS, Variant
 
-Variant = Literal["teacher", "student", "student_joint"]
-VARIANTS: tuple[Variant, ...] = ("teacher", "student", "student_joint")
-ACTOR_GROUP: dict[str, str] = {
-  "teacher": "teacher",
-  "student": "student",
-  "student_joint": "student_joint",
-}
-"""The observation group each variant's policy acts on."""
 AMP_COND_GROUP = "amp_cond"
 FOOT_CONTACT_SENSOR = "feet_ground_contact"
 

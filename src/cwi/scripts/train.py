@@ -5,12 +5,15 @@ name is taken, `-2`, `-3`, ... is appended; an existing folder is never reused):
 and `params/agent.yaml` (the resolved cfgs, as mjlab's train writes them), tensorboard event files
 (or wandb when chosen), `model_<it>.pt` every `save_interval` iterations and at the end (written
 atomically: a checkpoint is never half-written, and holds only tensors and plain types, so
-`cwi.runs.load_checkpoint` reads it without running code), and `summary.json` at the end. A NaN
-in the observations, rewards, actions or losses stops the run with the reason
+`cwi.checkpoints.load_checkpoint` reads it without running code), and `summary.json` at the end.
+A NaN in the observations, rewards, actions or losses stops the run with the reason
 (`FloatingPointError`); Ctrl-C saves a last checkpoint and stops it (`TrainingInterrupted`);
 either way the checkpoints written before stay and `summary.json` says why it stopped. A
 checkpoint that cannot be written (disk full) leaves no temporary file (`CheckpointWriteError`).
 A run whose setup fails (a damaged `--resume` or `--teacher` checkpoint) leaves no folder.
+
+A script, as mjlab's `scripts/train.py`: it puts a task (`cwi.tasks`), a method (`cwi.variants`)
+and the learner's runner (`cwi.learning.runner.CwiRunner`) together.
 
 What a `--resume` or `--teacher` checkpoint's run fixes comes from its `summary.json`
 (`RUN_FIXES`, `TEACHER_FIXES`): an option left at its `TrainOptions` default takes the run's
@@ -19,40 +22,30 @@ value; one given with another value is an error naming both.
 
 from __future__ import annotations
 
-import errno
 import math
-import os
 import shutil
 import tempfile
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
 from datetime import datetime
 from pathlib import Path
 
-from mjlab.rl import MjlabOnPolicyRunner, RslRlVecEnvWrapper
-from mjlab.tasks.registry import load_rl_cfg
+from mjlab.rl import RslRlVecEnvWrapper
 from mjlab.utils.os import dump_yaml
 
-from cwi.env.cfg import make_env_cfg
+from cwi.checkpoints import CheckpointError, load_checkpoint, printable
 from cwi.env.grouped import CwiRlEnv
 from cwi.env.randomization import RandomizationCfg
-from cwi.env.tasks import parse_task_id, task_id
 from cwi.files import write_json
-from cwi.learning.build import TEACHER_ACTOR_CFG
 from cwi.learning.config import active_reward_groups
-from cwi.learning.distributed import configure_cpu_processes, ranks_from_env
+from cwi.learning.distributed import ranks_from_env
 from cwi.learning.options import STUDENT_TASK_VARIANT, TrainOptions
-from cwi.runs import (
-  SUMMARY_FILE,
-  CheckpointError,
-  TrainedRun,
-  checkpoint_path,
-  last_checkpoint,
-  load_checkpoint,
-  one_line,
-  printable,
-)
+from cwi.learning.runner import CwiRunner
+from cwi.runs import SUMMARY_FILE, TrainedRun, checkpoint_path, last_checkpoint
+from cwi.tasks.env_cfg import make_env_cfg
+from cwi.tasks.ids import parse_task_id, task_id
+from cwi.tasks.registry import registered_rl_cfg
 
 
 @dataclass
@@ -65,95 +58,12 @@ class TrainResult:
   mean_episode_length: float | None
 
 
-ENV_TERM_STATE = "cwi_env_term_state"
-"""Checkpoint `infos` key: the state of the env's command terms that have one (`state_dict`)."""
-
-
-class CheckpointWriteError(OSError):
-  """A checkpoint could not be written (disk full, ...); its temporary file is removed."""
-
-
 class TrainingInterrupted(Exception):
   """Ctrl-C stopped the run; `checkpoint` is the last one it saved (None if none was)."""
 
   def __init__(self, message: str, checkpoint: Path | None) -> None:
     super().__init__(message)
     self.checkpoint = checkpoint
-
-
-class CwiRunner(MjlabOnPolicyRunner):
-  """mjlab's runner, with atomic checkpoints that also carry the actor's model cfg (so a student
-  run can rebuild its teacher from the checkpoint alone) and the state of the env's command terms
-  that keep one (a baseline's curriculum), restored on load. Checkpoints are read with
-  `load_checkpoint` (weights only: a crafted file cannot run code; a damaged one is one line)."""
-
-  def _configure_multi_gpu(self) -> None:
-    # rsl_rl's insists on cuda:<LOCAL_RANK> and NCCL; on the CPU (torchrun) use gloo instead.
-    if str(self.device).startswith("cuda"):
-      super()._configure_multi_gpu()
-    else:
-      configure_cpu_processes(self)
-
-  def save(self, path: str, infos: dict | None = None) -> None:
-    infos = {**(infos or {}), TEACHER_ACTOR_CFG: self.cfg["actor"]}
-    infos[ENV_TERM_STATE] = command_term_state(self.env.unwrapped)
-    tmp = f"{path}.tmp"
-    try:
-      super().save(tmp, infos)
-      # What we write must be what we read: a weights-only load, checked before it counts.
-      load_checkpoint(tmp)
-      os.replace(tmp, path)
-    except OSError as err:
-      Path(tmp).unlink(missing_ok=True)
-      reason = err.strerror or os.strerror(err.errno or errno.EIO)
-      raise CheckpointWriteError(f"could not write checkpoint {path}: {reason}") from None
-    except RuntimeError as err:  # torch's zip writer reports a full disk this way.
-      Path(tmp).unlink(missing_ok=True)
-      raise CheckpointWriteError(
-        f"could not write checkpoint {path}: {one_line(err, 160)} (disk full?)"
-      ) from None
-    except BaseException:
-      Path(tmp).unlink(missing_ok=True)
-      raise
-
-  def load(self, path: str, load_cfg=None, strict: bool = True, map_location=None) -> dict:
-    # mjlab's and rsl_rl's load call torch.load with weights_only=False: read it safely here and
-    # do what they do with the dict.
-    saved = load_checkpoint(path, map_location=map_location or self.device)
-    where = printable(path, limit=400)
-    for key in ("actor_state_dict", "critic_state_dict"):
-      if not isinstance(saved.get(key), Mapping):
-        raise CheckpointError(f"{where}: not a cwi train checkpoint (no '{key}')")
-    actor = saved["actor_state_dict"]
-    # rsl-rl 4.x actor keys, as mjlab's load migrates them.
-    if "std" in actor:
-      actor["distribution.std_param"] = actor.pop("std")
-    if "log_std" in actor:
-      actor["distribution.log_std_param"] = actor.pop("log_std")
-    try:
-      load_iteration = self.alg.load(saved, load_cfg, strict)
-    except (KeyError, RuntimeError, ValueError, TypeError) as err:
-      raise CheckpointError(f"{where}: does not fit this run's learner: {one_line(err)}") from None
-    if load_iteration:
-      if not isinstance(saved.get("iter"), int):
-        raise CheckpointError(f"{where}: field 'iter': expected an integer iteration")
-      self.current_learning_iteration = saved["iter"]
-    infos = saved.get("infos") or {}
-    env_state = infos.get("env_state") or {}
-    if "common_step_counter" in env_state:
-      self.env.unwrapped.common_step_counter = int(env_state["common_step_counter"])
-    manager = self.env.unwrapped.command_manager
-    for name, state in (infos.get(ENV_TERM_STATE) or {}).items():
-      if name in manager.active_terms and hasattr(manager.get_term(name), "load_state_dict"):
-        manager.get_term(name).load_state_dict(state)
-    return infos
-
-
-def command_term_state(env) -> dict[str, dict]:
-  """{term name: state} of the env's command terms with a `state_dict()`."""
-  manager = env.command_manager
-  terms = {name: manager.get_term(name) for name in manager.active_terms}
-  return {name: term.state_dict() for name, term in terms.items() if hasattr(term, "state_dict")}
 
 
 def task_of(options: TrainOptions) -> str:
@@ -165,7 +75,7 @@ def task_of(options: TrainOptions) -> str:
 def agent_cfg(options: TrainOptions) -> dict:
   """The runner's dict cfg for these options (what params/agent.yaml records): the task's
   registered learner cfg with the options applied."""
-  cfg = load_rl_cfg(task_of(options))
+  cfg = registered_rl_cfg(task_of(options))
   cfg.seed = options.seed
   cfg.max_iterations = options.max_iterations
   cfg.save_interval = options.save_interval
