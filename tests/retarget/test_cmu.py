@@ -4,7 +4,8 @@ Bounds, and why:
 - no joint-limit violation and no sole below the ground: both are enforced exactly;
 - soles within 10 mm of the ground in detected stance (the issue's target; we measure at most 4 mm;
   GMR floats 2-8 cm);
-- p95 |joint acceleration| <= 60 rad/s^2 (the issue's target; GMR: 69-148 on these clips);
+- p95 |joint acceleration| <= 60 rad/s^2 (the issue's target; GMR: 69-148 on these clips), max
+  below 400 (issue 15: 510 on Oli's 02_07 before the acceleration weight was doubled; 149 now);
 - mean key-body error after scaling <= 40 mm: the targets keep human bone directions on robot
   bone lengths, so what remains is joint-range mismatch: Oli's shoulder roll adducts at most
   0.087 rad (a hanging human arm points further in), its waist pitches at most 0.79 rad; the
@@ -40,6 +41,7 @@ def test_every_clip_retargets(results) -> None:
     ("foot_penetration_mm", 0.0),
     ("stance_sole_height_max_mm", 10.0),
     ("joint_acc_p95", 60.0),
+    ("joint_acc_max", 400.0),
     ("key_error_mean_mm", 40.0),
     ("foot_skating_mm_per_step", 3.0),
   ],

@@ -110,6 +110,7 @@ class RetargetPipeline:
       "key_error_max_mm": float(error.max()),
       "joint_limit_violations": violations,
       "joint_acc_p95": float(np.percentile(acc, 95)),
+      "joint_acc_max": float(acc.max()),
       # The true lowest point of the feet's collision geometry, not the sole rectangle.
       "foot_penetration_mm": float(max(0.0, -points[:, s.lowest_index, 2].min()) * 1000.0),
       "stance_sole_height_mean_mm": float(stance.mean()) if stance.size else 0.0,

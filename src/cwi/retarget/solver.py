@@ -73,7 +73,12 @@ class RetargetWeights:
   foot_heading: float = 0.5
   joint_prior: float = 0.02
   velocity: float = 0.05
-  acceleration: float = 1.5
+  acceleration: float = 3.0
+  """1.5 let the arms swing through near-singular poses (Oli's shoulder roll at its limit: shoulder
+  pitch 0.5 -> 2.1 -> 0.5 rad in 0.2 s while the human arm was still; max |qdd| 510 rad/s^2 on CMU
+  02_07). At 3.0 the 16 CMU clips on Oli and G1 stay below 150 rad/s^2, p95 is lower on every clip,
+  the mean key error over the clips is unchanged (17.1 -> 17.0 mm on Oli) and the batch solves in
+  about 3/4 of the time."""
 
 
 @dataclass(frozen=True)
