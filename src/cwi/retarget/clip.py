@@ -96,7 +96,7 @@ class RobotClip:
       if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
         raise MotionFormatError(f"{path}: {key}: NaN or infinite values; the clip is not written")
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **arrays)
+    np.savez_compressed(buffer, allow_pickle=False, **arrays)  # plain arrays only
     return write_file_atomic(path, buffer.getvalue())
 
 

@@ -170,6 +170,8 @@ class FootGeometry:
       low = geom_lowest_point(kind, size, world_pos, world_rot, vertices)
       low = np.take_along_axis(low, np.argmin(low[..., 2], axis=-1)[..., None, None], -2)[..., 0, :]
       best = low if best is None else np.where(low[..., 2:] < best[..., 2:], low, best)
+    if best is None:
+      raise ValueError("FootGeometry without geoms (its constructor refuses that)")
     return best
 
 
