@@ -114,6 +114,7 @@ class Recorder:
       "lr_start": self.lr_start,
       "lr": float(kwargs["learning_rate"]),
       "lr_min": min(self.lrs) if self.lrs else None,
+      "lr_max": max(self.lrs) if self.lrs else None,
       "kl_mean": statistics.mean(self.kls) if self.kls else None,
       "kl_max": max(self.kls) if self.kls else None,
       "kl_first": self.kls[0] if self.kls else None,
