@@ -92,7 +92,7 @@ def _cfg(config: str) -> dict:
 
 def _ppo_kwargs(cfg: dict) -> dict:
   """The plain PPO kwargs of the algorithm cfg, as `build_multi_critic_ppo` passes them."""
-  from cwi.learning.build import CWI_FIELDS
+  from cwi.learning.config import CWI_FIELDS
 
   alg = dict(cfg["algorithm"])
   for key in ("class_name", "share_cnn_encoders", "rnd_cfg", "symmetry_cfg", *CWI_FIELDS):
@@ -141,11 +141,13 @@ def _amp(amp_cfg: dict, device: str, gen: torch.Generator):
 
 def build(config: str, num_envs: int, num_steps: int, device: str, seed: int = 0):
   """(alg, last_obs): the config's algorithm with its storage filled by one random rollout."""
+  from dataclasses import replace
+
   from rsl_rl.algorithms import PPO
   from rsl_rl.storage import RolloutStorage
 
   from cwi.learning.bc import BcSchedule
-  from cwi.learning.config import active_reward_groups
+  from cwi.learning.config import CwiLearnerCfg, active_reward_groups
   from cwi.learning.mc_ppo import MultiCriticPPO
   from cwi.learning.storage import GroupedRolloutStorage
 
@@ -181,7 +183,8 @@ def build(config: str, num_envs: int, num_steps: int, device: str, seed: int = 0
     storage = GroupedRolloutStorage(
       num_envs, num_steps, obs, [NUM_ACTIONS], heads, with_teacher_actions=distill, device=device
     )
-    amp_cfg = cfg["algorithm"]["amp"]
+    learner = CwiLearnerCfg.from_dict(cfg["algorithm"])
+    learner = replace(learner, reward_groups=groups, bc=bc)
     algorithm_class, extra = MultiCriticPPO, {}
     if agents is not None:
       from cwi.learning.dual_agent import DualAgentPPO
@@ -191,13 +194,9 @@ def build(config: str, num_envs: int, num_steps: int, device: str, seed: int = 0
       actor,
       critic,
       storage,
-      reward_groups=groups,
-      style_weight=float(cfg["algorithm"]["style_weight"]),
-      amp=_amp(amp_cfg, device, gen),
-      amp_update_steps=int(amp_cfg["update_steps"]),
-      amp_batch_size=int(amp_cfg["batch_size"]),
+      learner=learner,
+      amp=_amp(cfg["algorithm"]["amp"], device, gen),
       teacher=teacher,
-      bc=bc,
       device=device,
       **_ppo_kwargs(cfg),
       **extra,

@@ -13,6 +13,7 @@ from rsl_rl.storage import RolloutStorage
 from tensordict import TensorDict
 
 from cwi.learning.build import without_unset_options
+from cwi.learning.config import CwiLearnerCfg
 from cwi.learning.mc_ppo import MultiCriticPPO
 from cwi.learning.storage import TEACHER_ACTIONS_KEY, GroupedRolloutStorage
 from cwi.tasks.rl_cfg import cwi_runner_cfg
@@ -145,7 +146,8 @@ def test_style_column_uses_the_pre_step_flag_and_terminal_windows() -> None:
   critic = MLPModel(obs, obs_groups, "critic", 3, hidden_dims=(8,))
   storage = GroupedRolloutStorage(n, 2, obs, [2], 3)
   amp = FakeAmp()
-  alg = MultiCriticPPO(actor, critic, storage, reward_groups=groups, amp=amp, step_dt=0.02)
+  learner = CwiLearnerCfg(reward_groups=groups)
+  alg = MultiCriticPPO(actor, critic, storage, learner=learner, amp=amp, step_dt=0.02)
   pre = obs.clone()
   pre["amp_cond"][1] = 1.0  # env 1 stands during the transition
   alg.act(pre)

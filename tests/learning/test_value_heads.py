@@ -11,7 +11,7 @@ from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
 from cwi.learning.advantages import combine_advantages, normalize_per_group
-from cwi.learning.config import active_reward_groups
+from cwi.learning.config import CwiLearnerCfg, active_reward_groups
 from cwi.learning.mc_ppo import VALUE_HEADS_KEY, MultiCriticPPO
 from cwi.learning.storage import GroupedRolloutStorage
 from tests.learning.test_mc_ppo import TwoGoalEnv, _runner_cfg
@@ -75,13 +75,19 @@ def _parts(n: int = 4, heads: int = 3):
 
 def test_a_style_head_needs_a_discriminator_and_env_groups_need_heads() -> None:
   with pytest.raises(ValueError, match="'style' group has a reward"):
-    MultiCriticPPO(*_parts(), reward_groups=("loco", "upper", "style"), amp=None)
+    MultiCriticPPO(*_parts(), learner=CwiLearnerCfg(reward_groups=("loco", "upper", "style")))
   with pytest.raises(ValueError, match=r"\['upper'\] carry rewards but have no value head"):
     MultiCriticPPO(
-      *_parts(heads=1), reward_groups=("loco",), env_reward_groups=("loco", "upper", "style")
+      *_parts(heads=1),
+      learner=CwiLearnerCfg(reward_groups=("loco",)),
+      env_reward_groups=("loco", "upper", "style"),
     )
   with pytest.raises(ValueError, match=r"\['arms'\] not among the env's reward groups"):
-    MultiCriticPPO(*_parts(heads=2), reward_groups=("loco", "arms"), env_reward_groups=("loco",))
+    MultiCriticPPO(
+      *_parts(heads=2),
+      learner=CwiLearnerCfg(reward_groups=("loco", "arms")),
+      env_reward_groups=("loco",),
+    )
 
 
 def test_the_heads_are_recorded_and_a_checkpoint_of_other_heads_is_refused(tmp_path) -> None:

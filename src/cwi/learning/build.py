@@ -6,6 +6,7 @@ runner calls), naming themselves; this module knows no algorithm class (no impor
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar, get_args
 
@@ -15,8 +16,14 @@ from rsl_rl.utils import resolve_callable, resolve_obs_groups
 from tensordict import TensorDict
 
 from cwi.checkpoints import load_checkpoint, one_line, printable
-from cwi.learning.bc import BcSchedule
-from cwi.learning.config import AMP_OBS, TEACHER_OBS_SET, active_reward_groups
+from cwi.learning.config import (
+  AMP_OBS,
+  CWI_FIELDS,
+  TEACHER_OBS_SET,
+  AmpCfg,
+  CwiLearnerCfg,
+  active_reward_groups,
+)
 from cwi.learning.discriminator import AmpStyle
 from cwi.learning.options import TeacherDiscriminators
 from cwi.learning.storage import GroupedRolloutStorage
@@ -26,16 +33,6 @@ if TYPE_CHECKING:
 
 A = TypeVar("A", bound="MultiCriticPPO")
 
-CWI_FIELDS = (
-  "reward_groups",
-  "advantage_weights",
-  "single_critic",
-  "style_weight",
-  "amp",
-  "teacher_checkpoint",
-  "bc",
-  "rl_coef",
-)
 TEACHER_DISCRIMINATORS = get_args(TeacherDiscriminators)
 TEACHER_ACTOR_CFG = "cwi_actor_cfg"
 """Checkpoint `infos` key holding the actor's model cfg, so a student can rebuild its teacher."""
@@ -52,20 +49,20 @@ def build_multi_critic_ppo(
   # rsl_rl's runner and logger read these back from the cfg (PPO resolves them to None when off).
   cfg["algorithm"]["rnd_cfg"] = None
   symmetry = cfg["algorithm"].setdefault("symmetry_cfg", None)
-  alg_cfg = dict(cfg["algorithm"])
+  # The dict parsed once: CWI's fields typed (their defaults in `CwiLearnerCfg`), the rest PPO's.
+  learner = CwiLearnerCfg.from_dict(cfg["algorithm"])
+  alg_cfg = {k: v for k, v in cfg["algorithm"].items() if k not in CWI_FIELDS}
   alg_cfg.pop("class_name")
-  cwi = {k: alg_cfg.pop(k) for k in CWI_FIELDS if k in alg_cfg}
   alg_cfg.pop("share_cnn_encoders", None)
   alg_cfg.pop("rnd_cfg", None)
   # rsl_rl's Symmetry extension (a method's mirror augmentation / loss) gets the env, as rsl_rl's
   # resolve_symmetry_config gives it; the cfg itself keeps only the names.
   alg_cfg["symmetry_cfg"] = {**symmetry, "env": env} if symmetry else None
-  distill = cwi.get("teacher_checkpoint") is not None
+  distill = learner.teacher_checkpoint is not None
   sets = ["actor", "critic"] + ([TEACHER_OBS_SET] if distill else [])
   cfg["obs_groups"] = resolve_obs_groups(obs, cfg["obs_groups"], sets)
-  amp_cfg = cwi.get("amp") or {}
   groups = value_head_groups(cfg)
-  heads = 1 if cwi.get("single_critic") else len(groups)
+  heads = 1 if learner.single_critic else len(groups)
   actor = _model(obs, cfg, "actor", cfg["actor"], env.num_actions).to(device)
   critic = _model(obs, cfg, "critic", cfg["critic"], heads).to(device)
   storage = GroupedRolloutStorage(
@@ -78,35 +75,29 @@ def build_multi_critic_ppo(
     device=device,
   )
   unwrapped = env.unwrapped
-  amp = _amp(amp_cfg, unwrapped, obs, device)
-  teacher, bc = None, None
-  if distill:
-    teacher = load_teacher(cwi["teacher_checkpoint"], obs, cfg, env.num_actions, device)
-    if cwi.get("bc") is None:
+  amp = _amp(learner.amp, unwrapped, obs, device)
+  teacher = None
+  if learner.teacher_checkpoint is not None:
+    teacher = load_teacher(learner.teacher_checkpoint, obs, cfg, env.num_actions, device)
+    if learner.bc is None:
       raise ValueError("algorithm.teacher_checkpoint is set but algorithm.bc is None")
-    bc = BcSchedule(**cwi["bc"])
     start_from_teacher_discriminators(
       amp,
-      cwi["teacher_checkpoint"],
-      str(amp_cfg.get("mode", "dual")),
-      str(amp_cfg.get("teacher_discriminators", "frozen")),
+      learner.teacher_checkpoint,
+      learner.amp.mode,
+      learner.amp.teacher_discriminators,
       device,
     )
+  # A student task's BC schedule applies only with a teacher (without one it trains with RL).
+  learner = replace(learner, reward_groups=groups, bc=learner.bc if distill else None)
   return algorithm_class(
     actor,
     critic,
     storage,
-    reward_groups=groups,
-    advantage_weights=cwi.get("advantage_weights"),
-    single_critic=bool(cwi.get("single_critic")),
-    style_weight=float(cwi.get("style_weight", 2.0)),
+    learner=learner,
     step_dt=float(unwrapped.step_dt),
     amp=amp,
-    amp_update_steps=int(amp_cfg.get("update_steps", 2)),
-    amp_batch_size=int(amp_cfg.get("batch_size", 4096)),
     teacher=teacher,
-    bc=bc,
-    rl_coef=float(cwi.get("rl_coef", 1.0)),
     reward_split=_reward_split(unwrapped, device),
     env_reward_groups=_env_reward_groups(unwrapped),
     device=device,
@@ -121,8 +112,8 @@ def value_head_groups(cfg: dict) -> tuple[str, ...]:
   `reward_groups` and AMP mode (`active_reward_groups`) and written back into the cfg, so what
   the run records is what was built."""
   alg = cfg["algorithm"]
-  mode = str((alg.get("amp") or {}).get("mode", "dual"))
-  groups = active_reward_groups(tuple(alg.get("reward_groups") or ()), mode)
+  learner = CwiLearnerCfg.from_dict(alg)
+  groups = active_reward_groups(learner.reward_groups, learner.amp.mode)
   alg["reward_groups"] = groups
   return groups
 
@@ -213,24 +204,23 @@ def _model(obs: TensorDict, cfg: dict, obs_set: str, model_cfg: dict, out: int) 
   return cls(obs, cfg["obs_groups"], obs_set, out, **model_cfg)
 
 
-def _amp(amp_cfg: dict[str, Any], env: Any, obs: TensorDict, device: str) -> AmpStyle | None:
-  mode = amp_cfg.get("mode", "dual")
-  if mode == "none":
+def _amp(amp_cfg: AmpCfg, env: Any, obs: TensorDict, device: str) -> AmpStyle | None:
+  if amp_cfg.mode == "none":
     return None
   if AMP_OBS not in obs:
-    raise KeyError(f"AMP mode '{mode}' needs the env's '{AMP_OBS}' observation group")
+    raise KeyError(f"AMP mode '{amp_cfg.mode}' needs the env's '{AMP_OBS}' observation group")
   from cwi.env.commands import UPPER_COMMAND
   from cwi.env.data import library_paths
 
   dataset = env.command_manager.get_term(UPPER_COMMAND).dataset
   return AmpStyle.from_libraries(
-    mode,
+    amp_cfg.mode,
     library_paths(dataset),
     device=device,
-    hidden_dims=tuple(amp_cfg.get("hidden_dims", (1024, 512))),
-    buffer_capacity=int(amp_cfg.get("replay_capacity", 200_000)),
-    lr=float(amp_cfg.get("learning_rate", 1e-4)),
-    w_gp=float(amp_cfg.get("grad_penalty_weight", 10.0)),
+    hidden_dims=amp_cfg.hidden_dims,
+    buffer_capacity=amp_cfg.replay_capacity,
+    lr=amp_cfg.learning_rate,
+    w_gp=amp_cfg.grad_penalty_weight,
   )
 
 

@@ -5,7 +5,9 @@ constants) is task configuration: `cwi.tasks.rl_cfg`."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
 
 from mjlab.rl import RslRlPpoAlgorithmCfg
 
@@ -62,10 +64,37 @@ class AmpCfg:
   keeps them so (the paper's L_RL "uses the teacher's reward"), fine-tune trains them on against
   the student's own windows (docs/learning.md)."""
 
+  @classmethod
+  def from_dict(cls, values: Mapping[str, Any] | None) -> AmpCfg:
+    """rsl_rl's `algorithm.amp` dict, typed (None or a missing key: the defaults); an unknown key
+    is an error naming it (a misspelt override would otherwise be ignored)."""
+    values = dict(values or {})
+    unknown = sorted(set(values) - {f.name for f in fields(cls)})
+    if unknown:
+      raise ValueError(f"algorithm.amp: unknown field(s) {unknown}")
+    if "hidden_dims" in values:
+      values["hidden_dims"] = tuple(int(d) for d in values["hidden_dims"])
+    for name, kind in _AMP_NUMBERS.items():
+      if name in values:
+        values[name] = kind(values[name])
+    return cls(**values)
+
+
+_AMP_NUMBERS: dict[str, type] = {
+  "grad_penalty_weight": float,
+  "learning_rate": float,
+  "replay_capacity": int,
+  "update_steps": int,
+  "batch_size": int,
+}
+
 
 @dataclass
-class CwiPpoAlgorithmCfg(RslRlPpoAlgorithmCfg):
-  class_name: str = "cwi.learning.mc_ppo:MultiCriticPPO"
+class CwiLearnerCfg:
+  """CWI's fields of the algorithm cfg (multi-critic, AMP, BC), with their defaults: the one place
+  they are given. rsl_rl hands the learner a dict; `from_dict` parses it into this, once, and the
+  build and the algorithm read only the typed cfg."""
+
   reward_groups: tuple[str, ...] = REWARD_GROUPS
   """The value heads' groups, in head order: the env's groups that carry rewards, i.e. without
   style when AMP is off (`active_reward_groups`, applied by `cwi train` and by the build)."""
@@ -82,3 +111,38 @@ class CwiPpoAlgorithmCfg(RslRlPpoAlgorithmCfg):
   """lambda(it) of the BC term; set together with teacher_checkpoint."""
   rl_coef: float = 1.0
   """Weight of L_RL; 0 with a BC schedule is pure BC."""
+
+  @classmethod
+  def from_dict(cls, algorithm: Mapping[str, Any]) -> CwiLearnerCfg:
+    """The CWI fields of rsl_rl's `algorithm` dict (the others are PPO's), typed; a missing or
+    None field takes its default (None stays None where it is a value: advantage weights, teacher
+    checkpoint, BC schedule)."""
+    values = {k: algorithm[k] for k in CWI_FIELDS if k in algorithm}
+    if values.get("reward_groups") is None:
+      values.pop("reward_groups", None)
+    else:
+      values["reward_groups"] = tuple(values["reward_groups"])
+    if values.get("advantage_weights") is not None:
+      values["advantage_weights"] = tuple(float(w) for w in values["advantage_weights"])
+    values["amp"] = AmpCfg.from_dict(values.get("amp"))
+    bc = values.get("bc")
+    if isinstance(bc, Mapping):
+      values["bc"] = BcSchedule(**bc)
+    for name, kind in (("single_critic", bool), ("style_weight", float), ("rl_coef", float)):
+      if values.get(name) is None:
+        values.pop(name, None)
+      else:
+        values[name] = kind(values[name])
+    return cls(**values)
+
+
+CWI_FIELDS = tuple(f.name for f in fields(CwiLearnerCfg))
+"""The keys of rsl_rl's algorithm dict that are CWI's (not PPO's constructor arguments)."""
+
+
+@dataclass
+class CwiPpoAlgorithmCfg(CwiLearnerCfg, RslRlPpoAlgorithmCfg):
+  """mjlab's PPO cfg with CWI's fields (`CwiLearnerCfg`, after PPO's in `asdict`) and
+  `MultiCriticPPO` as the algorithm class."""
+
+  class_name: str = "cwi.learning.mc_ppo:MultiCriticPPO"

@@ -14,7 +14,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from itertools import pairwise
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, get_args
 
 import torch
 from rsl_rl.modules.normalization import EmpiricalNormalization
@@ -23,12 +23,12 @@ from torch import nn
 from cwi.env.data import ExpertWindows
 from cwi.env.rewards import amp_style_reward
 from cwi.learning.distributed import all_gather_rows, all_ranks_agree
+from cwi.learning.options import AmpMode
 
 Sampler = Callable[[int], torch.Tensor]
 """An expert sampler: n -> (n, W, D) or (n, W*D) windows."""
 
-AmpMode = Literal["dual", "single", "none"]
-AMP_MODES: tuple[AmpMode, ...] = ("dual", "single", "none")
+AMP_MODES: tuple[AmpMode, ...] = get_args(AmpMode)
 LIBRARIES = ("walk", "squat")
 """The M_l libraries, which are also the dual mode's discriminator names."""
 POOLED = "pooled"

@@ -202,13 +202,11 @@ def build_dual_agent_ppo(obs: TensorDict, env: Any, cfg: dict, device: str) -> D
   rebuilds it. The lower agent's actions are the robot's lower joints (first in CWI's action
   order); `algorithm.num_lower_actions` sets their number for an env without a CWI robot."""
   from cwi.env.commands import UPPER_COMMAND
-  from cwi.env.rewards import REWARD_GROUPS
   from cwi.robots import get_robot
 
   num_lower = cfg["algorithm"].pop("num_lower_actions", None)
   if num_lower is None:
     num_lower = len(get_robot(env.unwrapped.cfg.commands[UPPER_COMMAND].robot).lower_joints)
-  cfg["algorithm"]["reward_groups"] = cfg["algorithm"].get("reward_groups") or REWARD_GROUPS
   # The lower agent's heads are loco + style, or loco alone without AMP (FALCON* has none).
   groups = value_head_groups(cfg)
   agents = agents_for(num_lower, env.num_actions, groups)

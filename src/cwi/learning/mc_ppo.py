@@ -23,16 +23,15 @@ from rsl_rl.env import VecEnv
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
-from cwi.env.rewards import REWARD_GROUPS
 from cwi.learning.advantages import (
   bootstrap_time_outs,
   combine_advantages,
   group_gae,
   normalize_per_group,
 )
-from cwi.learning.bc import BcSchedule, bc_loss
+from cwi.learning.bc import bc_loss
 from cwi.learning.build import build_multi_critic_ppo
-from cwi.learning.config import AMP_COND_OBS, AMP_OBS, STYLE_GROUP
+from cwi.learning.config import AMP_COND_OBS, AMP_OBS, STYLE_GROUP, CwiLearnerCfg
 from cwi.learning.distributed import broadcast_module
 from cwi.learning.storage import GroupedRolloutStorage
 
@@ -64,23 +63,19 @@ class MultiCriticPPO(PPO):
     critic: MLPModel,
     storage: GroupedRolloutStorage,
     *,
-    reward_groups: tuple[str, ...] = REWARD_GROUPS,
-    advantage_weights: tuple[float, ...] | None = None,
-    single_critic: bool = False,
-    style_weight: float = 2.0,
+    learner: CwiLearnerCfg | None = None,
     step_dt: float = 0.02,
     amp: Any = None,
-    amp_update_steps: int = 2,
-    amp_batch_size: int = 4096,
     teacher: MLPModel | None = None,
-    bc: BcSchedule | None = None,
-    rl_coef: float = 1.0,
     reward_split: Callable[[], torch.Tensor] | None = None,
     env_reward_groups: tuple[str, ...] | None = None,
     **ppo_kwargs: Any,
   ) -> None:
     super().__init__(actor, critic, storage, **ppo_kwargs)
-    self.reward_groups = tuple(reward_groups)
+    learner = learner if learner is not None else CwiLearnerCfg()
+    self.learner = learner
+    """The CWI fields of the cfg, typed (`cwi.learning.config`, where their defaults are)."""
+    self.reward_groups = tuple(learner.reward_groups)
     if (STYLE_GROUP in self.reward_groups) != (amp is not None):
       raise ValueError(
         f"reward_groups {list(self.reward_groups)} and amp={type(amp).__name__}: the "
@@ -91,31 +86,31 @@ class MultiCriticPPO(PPO):
     self.env_columns = columns.to(self.device)
     """Per value-head group, its column in the env's reward split."""
     self._split_width = int(columns.max()) + 1 if len(columns) else 0
-    self.single_critic = single_critic
-    self.num_heads = 1 if single_critic else len(self.reward_groups)
-    weights = advantage_weights or (1.0,) * self.num_heads
+    self.single_critic = learner.single_critic
+    self.num_heads = 1 if self.single_critic else len(self.reward_groups)
+    weights = learner.advantage_weights or (1.0,) * self.num_heads
     if len(weights) != self.num_heads:
       raise ValueError(
         f"advantage_weights has {len(weights)} entries, expected {self.num_heads} "
-        f"({'one, single critic' if single_critic else self.reward_groups})"
+        f"({'one, single critic' if self.single_critic else self.reward_groups})"
       )
     self.advantage_weights = torch.tensor(weights, dtype=torch.float, device=self.device)
     self.style_index = (
       self.reward_groups.index(STYLE_GROUP) if STYLE_GROUP in self.reward_groups else None
     )
-    self.style_weight = style_weight
+    self.style_weight = learner.style_weight
     self.step_dt = step_dt
     self.amp = amp
-    self.amp_update_steps = amp_update_steps
-    self.amp_batch_size = amp_batch_size
+    self.amp_update_steps = learner.amp.update_steps
+    self.amp_batch_size = learner.amp.batch_size
     self.teacher = teacher.to(self.device).eval() if teacher is not None else None
     if self.teacher is not None:
       for p in self.teacher.parameters():
         p.requires_grad_(False)
-    if (teacher is None) != (bc is None):
+    if (teacher is None) != (learner.bc is None):
       raise ValueError("distillation needs both a teacher and a BC schedule (or neither)")
-    self.bc = bc
-    self.rl_coef = rl_coef
+    self.bc = learner.bc
+    self.rl_coef = learner.rl_coef
     self.reward_split = reward_split
     """Fallback source of the (N, G) group rewards when the env's extras lack them."""
     self.iteration = 0

@@ -38,7 +38,7 @@ from cwi.checkpoints import CheckpointError, load_checkpoint, printable
 from cwi.env.grouped import CwiRlEnv
 from cwi.env.randomization import RandomizationCfg
 from cwi.files import write_json
-from cwi.learning.config import active_reward_groups
+from cwi.learning.config import CwiPpoAlgorithmCfg, active_reward_groups
 from cwi.learning.distributed import ranks_from_env
 from cwi.learning.options import STUDENT_TASK_VARIANT, TrainOptions
 from cwi.learning.runner import CwiRunner
@@ -83,6 +83,8 @@ def agent_cfg(options: TrainOptions) -> dict:
   cfg.run_name = options.run_name
   cfg.num_steps_per_env = options.num_steps_per_env
   alg = cfg.algorithm
+  if not isinstance(alg, CwiPpoAlgorithmCfg):  # Typed as mjlab's PPO cfg in the runner cfg.
+    raise TypeError(f"task {task_of(options)}: its algorithm cfg is not CWI's learner")
   alg.amp.mode = options.amp
   alg.amp.teacher_discriminators = options.teacher_discriminators
   # One value head per group that carries a reward (no style head without AMP), recorded here.

@@ -31,7 +31,10 @@ def registered_env_cfg(task: str, play: bool = False) -> ManagerBasedRlEnvCfg:
 
 def registered_rl_cfg(task: str) -> RslRlOnPolicyRunnerCfg:
   """mjlab's registered learner cfg of `task` (a copy), once the CWI tasks are registered."""
-  return load_rl_cfg(task)
+  cfg = load_rl_cfg(task)
+  if not isinstance(cfg, RslRlOnPolicyRunnerCfg):  # mjlab's registry types it as its base class.
+    raise TypeError(f"task {task}: its rl cfg is a {type(cfg).__name__}, not an on-policy one")
+  return cfg
 
 
 def register() -> None:

@@ -14,7 +14,9 @@ STUDENT_BC = BcSchedule(kind="linear", start=1.0, end=0.1, end_iter=1000)
 """A student task's lambda(it) when a teacher is given (ours: the paper gives no schedule)."""
 
 
-def cwi_runner_cfg(actor_group: str, experiment_name: str) -> RslRlOnPolicyRunnerCfg:
+def cwi_runner_cfg(
+  actor_group: str, experiment_name: str, algorithm: CwiPpoAlgorithmCfg | None = None
+) -> RslRlOnPolicyRunnerCfg:
   """mjlab's runner cfg with the CWI learner, `actor_group` as the policy's input and the
   privileged `critic` group for the critic heads; network sizes and PPO constants as mjlab's G1
   velocity task (the paper gives none)."""
@@ -30,7 +32,7 @@ def cwi_runner_cfg(actor_group: str, experiment_name: str) -> RslRlOnPolicyRunne
       },
     ),
     critic=RslRlModelCfg(hidden_dims=(512, 256, 128), obs_normalization=True),
-    algorithm=CwiPpoAlgorithmCfg(entropy_coef=0.01),
+    algorithm=algorithm or CwiPpoAlgorithmCfg(entropy_coef=0.01),
     experiment_name=experiment_name,
     logger="tensorboard",
     save_interval=50,
@@ -43,7 +45,7 @@ def rl_cfg(robot: str, variant: Variant) -> RslRlOnPolicyRunnerCfg:
   """The CWI learner (multi-critic PPO with dual AMP; `cwi.learning`) on the variant's actor
   group. A student task trains with RL only unless a teacher is given
   (`--agent.algorithm.teacher-checkpoint`, with the BC schedule `STUDENT_BC`)."""
-  cfg = cwi_runner_cfg(ACTOR_GROUP[variant], task_id(robot, variant).lower())
+  algorithm = CwiPpoAlgorithmCfg(entropy_coef=0.01)
   if variant != "teacher":
-    cfg.algorithm.bc = STUDENT_BC
-  return cfg
+    algorithm.bc = STUDENT_BC
+  return cwi_runner_cfg(ACTOR_GROUP[variant], task_id(robot, variant).lower(), algorithm)
