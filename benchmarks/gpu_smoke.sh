@@ -15,6 +15,11 @@
 #   mjlab    mjlab.scripts.train Mjlab-Velocity-Flat-Unitree-G1, the same  -> $OUT/train_mjlab.*
 #   study    cwi experiment comparison (CWI, HOVER*, FALCON*, HOMIE*) at STUDY_ITERS iterations and
 #            STUDY_NUM_ENVS envs: every baseline's stages on the GPU    -> $OUT/study/
+#   learn    (not in the default PARTS; about 10 min on one H100: PARTS=learn) the 16 CMU example
+#            clips retargeted to Oli and built into M_u / M_l (or LEARN_DATASET), the teacher
+#            trained for LEARN_TEACHER_S s and the student for LEARN_STUDENT_S s at NUM_ENVS
+#            (as far as they get: SIGINT saves a last checkpoint), `cwi eval` of the student,
+#            its export and both runs' curves                         -> $OUT/learn/
 # Each training is timed (wall, startup included) and its log parsed for rsl_rl's per-iteration
 # "Collection time" / "Learning time" (mean over the iterations after the first): env-steps/s by
 # wall (total steps / wall) and in the loop (steps per iteration / mean iteration time), the
@@ -25,7 +30,8 @@
 # Environment (defaults): OUT=gpu_smoke_out, DEVICE=cuda:0, NUM_ENVS=4096, ITERS=200 (--quick: 20),
 # PYTHON=.venv/bin/python (else python3), ENV_STEPS=100 (--quick: 50; env_step.py --steps),
 # LEARNER_NUM_ENVS=$NUM_ENVS, LEARNER_REPEATS=3 (--quick: 2), STUDY_ITERS=2, STUDY_NUM_ENVS=1024,
-# STUDY_EVAL_EPISODES=64, TORCH_THREADS (default 1 on cpu; there
+# STUDY_EVAL_EPISODES=64, LEARN_TEACHER_S=330, LEARN_STUDENT_S=150, LEARN_EVAL_EPISODES=1024,
+# LEARN_DATASET (a built library; default: built from the CMU example clips), TORCH_THREADS (default 1 on cpu; there
 # also OMP_NUM_THREADS, for the trainings).
 set -euo pipefail
 
@@ -61,6 +67,10 @@ PARTS="${PARTS:-smi env learner cwi mjlab study}"
 STUDY_ITERS="${STUDY_ITERS:-2}"
 STUDY_NUM_ENVS="${STUDY_NUM_ENVS:-1024}"
 STUDY_EVAL_EPISODES="${STUDY_EVAL_EPISODES:-64}"
+LEARN_TEACHER_S="${LEARN_TEACHER_S:-330}"
+LEARN_STUDENT_S="${LEARN_STUDENT_S:-150}"
+LEARN_EVAL_EPISODES="${LEARN_EVAL_EPISODES:-1024}"
+LEARN_DATASET="${LEARN_DATASET:-}"
 OUT="${OUT:-gpu_smoke_out}"
 mkdir -p "$OUT"
 OUT="$(cd "$OUT" && pwd)"
@@ -215,6 +225,61 @@ if want study; then
     --out "$OUT/study" 2>&1 | tee "$OUT/study.log" | grep -E '^\[experiment\]|not run' || true
 fi
 
+# within SECONDS CMD...: run CMD, interrupted (SIGINT, as Ctrl-C) after SECONDS; cwi train then saves
+# a last checkpoint and exits 130. Running out of time is the plan here, not a failure.
+within() {
+  local seconds="$1" rc=0
+  shift
+  timeout -s INT -k 120 "$seconds" "$@" || rc=$?
+  if ((rc == 124 || rc == 130)); then return 0; fi
+  return "$rc"
+}
+
+# checkpoint_of RUN_ROOT: the checkpoint in the newest summary.json under RUN_ROOT.
+checkpoint_of() {
+  "$PYTHON" - "$1" <<'PY'
+import json, sys
+from pathlib import Path
+
+summaries = sorted(Path(sys.argv[1]).rglob("summary.json"), key=lambda p: p.stat().st_mtime)
+if not summaries:
+  sys.exit(f"{sys.argv[1]}: no run summary.json (did the training start?)")
+print(json.loads(summaries[-1].read_text())["checkpoint"])
+PY
+}
+
+if want learn; then
+  L="$OUT/learn"
+  mkdir -p "$L"
+  if [[ -z "$LEARN_DATASET" ]]; then
+    say "learn: the CMU example clips -> Oli clips -> M_u / M_l library"
+    clips="$("$PYTHON" -m cwi.examples)"
+    "$PYTHON" -m cwi.cli retarget "$clips" --robot oli --out "$L/clips" --workers "$(nproc)" --quiet
+    for kind in walk squat; do
+      "$PYTHON" -m cwi.cli dataset propose "$L/clips" --kind "$kind" --out "$L/$kind.yaml"
+    done
+    "$PYTHON" -m cwi.cli dataset build "$L/clips" --robot oli --out "$L/dataset" \
+      --walk "$L/walk.yaml" --squat "$L/squat.yaml"
+    LEARN_DATASET="$L/dataset"
+  fi
+  timed_train learn_teacher within "$LEARN_TEACHER_S" "$PYTHON" -m cwi.cli train teacher \
+    --robot oli --dataset "$LEARN_DATASET" --device "$DEVICE" --num-envs "$NUM_ENVS" \
+    --max-iterations 100000 --save-interval 25 --log-root "$L/teacher"
+  teacher="$(checkpoint_of "$L/teacher")"
+  timed_train learn_student within "$LEARN_STUDENT_S" "$PYTHON" -m cwi.cli train student \
+    --robot oli --dataset "$LEARN_DATASET" --teacher "$teacher" --device "$DEVICE" \
+    --num-envs "$NUM_ENVS" --max-iterations 100000 --save-interval 25 --log-root "$L/student"
+  student="$(checkpoint_of "$L/student")"
+  say "learn: eval, export, curves of $student"
+  "$PYTHON" -m cwi.cli eval --checkpoint "$student" --dataset "$LEARN_DATASET" --device "$DEVICE" \
+    --episodes "$LEARN_EVAL_EPISODES" --out "$L/eval.json" 2>&1 | tee "$L/eval.log"
+  "$PYTHON" -m cwi.cli export --checkpoint "$student" --dataset "$LEARN_DATASET" --out "$L/export"
+  for stage in teacher student; do
+    run_dir="$(dirname "$(checkpoint_of "$L/$stage")")"
+    "$PYTHON" -m cwi.cli plot "$run_dir" --out "$L/curves_$stage.png"
+  done
+fi
+
 say "summary"
 "$PYTHON" - "$OUT" <<'PY'
 import json, sys
@@ -225,8 +290,10 @@ def load(name):
   p = out / name
   return json.loads(p.read_text()) if p.is_file() else None
 
-summary = {k: load(f"{k}.json") for k in ("env_step", "learner", "train_cwi", "train_mjlab")}
+trainings = ("train_cwi", "train_mjlab", "train_learn_teacher", "train_learn_student")
+summary = {k: load(f"{k}.json") for k in ("env_step", "learner", *trainings)}
 summary["study"] = load("study/experiment.json")
+summary["learn_eval"] = load("learn/eval.json")
 (out / "summary.json").write_text(json.dumps(summary, indent=2))
 env = summary["env_step"]
 if env:
@@ -241,16 +308,22 @@ if lrn:
   for r in lrn["configs"]:
     print(f"  {r['config']:8} {r['s_per_update']:.3f} s/update  {r['samples_per_s']:>12,.0f} samples/s"
           f"  ppo {r['ppo_s']:.3f} s  amp {r['amp_s']:.3f} s")
-for key in ("train_cwi", "train_mjlab"):
+for key in trainings:
   r = summary[key]
   if r:
     mem = f"{r['peak_gpu_mem_mib']} MiB" if r["peak_gpu_mem_mib"] is not None else "n/a"
-    print(f"{key:12} {r['iterations']:>4} it  wall {r['wall_s']:7.1f} s  "
+    print(f"{key:20} {r['iterations']:>4} it  wall {r['wall_s']:7.1f} s  "
           f"{r['env_steps_per_s_wall']:>10,.0f} env-steps/s (wall)  "
           f"{r['env_steps_per_s_loop']:>10,.0f} (loop)  learn share {100 * r['learn_share']:5.1f} %"
           f"  peak mem {mem}")
 study = summary["study"]
 if study:
   print(f"study: evaluated {study['evaluated']}, failed {list(study['failed'])}")
+learned = summary["learn_eval"]
+if learned:
+  m, ci = learned["metrics"], learned["metrics_ci95"]
+  print("learn: student " + ", ".join(
+    f"{k} {m[k]:.4g}" + (f" [{ci[k][0]:.4g}, {ci[k][1]:.4g}]" if ci.get(k) else "")
+    for k in ("SR", "p_ee_mm", "v_err", "h_err_mm") if m.get(k) is not None))
 print(f"wrote {out / 'summary.json'}")
 PY
