@@ -26,6 +26,8 @@ from cwi.checkpoints import CheckpointError, load_checkpoint, printable
 if TYPE_CHECKING:
   from tensordict import TensorDict
 
+  from cwi.tasks.ids import Variant
+
 SUMMARY_FILE = "summary.json"
 METRICS_SUFFIX = ".eval.json"
 CHECKPOINT_NAME = re.compile(r"model_(\d+)\.pt")
@@ -173,7 +175,7 @@ class TrainedRun:
     return parse_task_id(self.require_task())[0]
 
   @property
-  def variant(self) -> str:
+  def variant(self) -> Variant:
     from cwi.tasks.ids import parse_task_id
 
     return parse_task_id(self.require_task())[1]
@@ -245,13 +247,15 @@ class TrainedRun:
 
     `adjust` makes the caller's own changes (a protocol's) before the method's.
     """
-    from cwi.env.commands import UPPER_COMMAND
+    from cwi.env.commands import UPPER_COMMAND, UpperReferenceCommandCfg, command_cfg
     from cwi.variants import configure_env
 
     if mode == "eval":
       from cwi.env.randomization import RandomizationCfg
       from cwi.tasks.env_cfg import make_env_cfg
 
+      if num_envs is None:
+        raise ValueError("env mode 'eval' needs num_envs (the number of episodes)")
       off = RandomizationCfg(enabled=False)
       cfg = make_env_cfg(self.robot, self.variant, dataset or "", num_envs, randomization=off)
     elif mode == "play":
@@ -259,7 +263,7 @@ class TrainedRun:
 
       cfg = registered_env_cfg(self.require_task(), play=True)
       if dataset is not None:
-        cfg.commands[UPPER_COMMAND].dataset = dataset
+        command_cfg(cfg.commands, UPPER_COMMAND, UpperReferenceCommandCfg).dataset = dataset
       if num_envs is not None:
         cfg.scene.num_envs = num_envs
     else:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from typing import Any, TypedDict
 
 from cwi.learning.bc import BcSchedule
 from cwi.learning.options import (
@@ -82,7 +82,7 @@ class Method:
 DUAL_AGENT_PPO = "cwi.learning.dual_agent:DualAgentPPO"
 
 
-def _lazy(module: str, function: str) -> Callable:
+def _lazy(module: str, function: str) -> Callable[..., None]:
   """`module.function`, imported when first called (a baseline's module pulls in the env cfg,
   which listing the methods does not need)."""
 
@@ -92,7 +92,14 @@ def _lazy(module: str, function: str) -> Callable:
   return call
 
 
-def _module_hooks(module: str) -> dict[str, Callable]:
+class _Hooks(TypedDict):
+  """`Method`'s hook fields, as keywords (typed, so that `**` does not match its other fields)."""
+
+  configure_env: Callable[[Any, str, bool], None]
+  configure_agent: Callable[[dict, str], None]
+
+
+def _module_hooks(module: str) -> _Hooks:
   """`configure_env` / `configure_agent` of a baseline's module (imported when first called)."""
   return {
     "configure_env": _lazy(module, "configure_env"),

@@ -7,9 +7,9 @@ reads the other two (which lower-body library to start from, where the neck star
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import torch
 from mjlab.managers.command_manager import CommandTerm, CommandTermCfg
@@ -55,6 +55,37 @@ ARROW_Z_OFFSET = 0.2
 """Velocity arrows start this far above the base (m) so they are not hidden inside the robot."""
 ARROW_SCALE = 0.5
 """Arrow length (m) per m/s."""
+
+
+_Term = TypeVar("_Term", bound=CommandTerm)
+
+
+def command_term(env: ManagerBasedRlEnv, name: str, kind: type[_Term]) -> _Term:
+  """The env's command term `name`, checked to be a `kind` (mjlab types it as the base class, or
+  None without a command manager); a clear error instead of an attribute error later."""
+  term = env.command_manager.get_term(name)
+  if not isinstance(term, kind):
+    raise TypeError(f"commands[{name!r}] must be a {kind.__name__}, got {type(term).__name__}")
+  return term
+
+
+_Cfg = TypeVar("_Cfg", bound=CommandTermCfg)
+
+
+def command_cfg(commands: Mapping[str, CommandTermCfg], name: str, kind: type[_Cfg]) -> _Cfg:
+  """An env cfg's command term cfg `name`, checked to be a `kind` (to set its own fields)."""
+  cfg = commands.get(name)
+  if not isinstance(cfg, kind):
+    raise TypeError(f"commands[{name!r}] must be a {kind.__name__}, got {type(cfg).__name__}")
+  return cfg
+
+
+def command_tensor(env: ManagerBasedRlEnv, name: str) -> torch.Tensor:
+  """The env's command `name` (mjlab types it Optional: None without a command manager)."""
+  value = env.command_manager.get_command(name)
+  if value is None:
+    raise TypeError(f"the command {name!r} is missing: the env has no command manager")
+  return value
 
 
 def sample_locomotion_goals(
@@ -135,7 +166,9 @@ def add_manual_controls(
   return ManualControls(enabled, handles, get_env_idx)
 
 
-def _env_ids(visualizer: DebugVisualizer, num_envs: int, device: torch.device) -> torch.Tensor:
+def _env_ids(
+  visualizer: DebugVisualizer, num_envs: int, device: str | torch.device
+) -> torch.Tensor:
   return torch.tensor(list(visualizer.get_env_indices(num_envs)), dtype=torch.long, device=device)
 
 
@@ -203,7 +236,7 @@ class LocomotionCommand(CommandTerm):
   def _follow_reference(self) -> None:
     """goal := the reference frame's [v_x, v_y, yaw rate, height] in the box, in place, for the
     envs that follow the reference."""
-    upper: UpperReferenceCommand = self._env.command_manager.get_term(UPPER_COMMAND)
+    upper = command_term(self._env, UPPER_COMMAND, UpperReferenceCommand)
     if "base_state" not in upper.ref:
       raise ValueError(
         "LocomotionCommandCfg.source='reference' needs the base state of the upper reference: "
@@ -489,9 +522,9 @@ class UpperReferenceCommand(CommandTerm):
     if self.writer is not None:
       ids = _as_ids(env_ids, self.num_envs, self.device)
       terms = self._env.command_manager.active_terms
-      loco: LocomotionCommand = self._env.command_manager.get_term(LOCO_COMMAND)
+      loco = command_term(self._env, LOCO_COMMAND, LocomotionCommand)
       head = (
-        self._env.command_manager.get_term(HEAD_COMMAND).command[ids]
+        command_term(self._env, HEAD_COMMAND, HeadCommand).command[ids]
         if HEAD_COMMAND in terms
         else None
       )
@@ -701,7 +734,9 @@ class UpperReferenceCommandCfg(CommandTermCfg):
     return UpperReferenceCommand(self, env)
 
 
-def _as_ids(env_ids: torch.Tensor | slice | None, n: int, device: torch.device) -> torch.Tensor:
+def _as_ids(
+  env_ids: torch.Tensor | slice | None, n: int, device: str | torch.device
+) -> torch.Tensor:
   if isinstance(env_ids, torch.Tensor):
     return env_ids
   return torch.arange(n, device=device)[env_ids if env_ids is not None else slice(None)]

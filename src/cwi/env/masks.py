@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 import torch
 from mjlab.managers.command_manager import CommandTerm, CommandTermCfg
 
-from cwi.env.commands import LOCO_COMMAND
+from cwi.env.commands import LOCO_COMMAND, LocomotionCommand, command_term
 from cwi.robots import get_robot
 
 if TYPE_CHECKING:
@@ -151,7 +151,7 @@ class CommandMask(CommandTerm):
   def _resample_command(self, env_ids: torch.Tensor) -> None:
     if not self.cfg.training:
       return  # Fixed interface: set once in __init__.
-    loco = self._env.command_manager.get_term(LOCO_COMMAND)
+    loco = command_term(self._env, LOCO_COMMAND, LocomotionCommand)
     drawn = draw_masks(
       len(env_ids),
       self.layout,

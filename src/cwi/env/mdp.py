@@ -20,6 +20,8 @@ from cwi.env.commands import (
   HeadCommand,
   LocomotionCommand,
   UpperReferenceCommand,
+  command_tensor,
+  command_term,
 )
 
 if TYPE_CHECKING:
@@ -35,7 +37,15 @@ def _robot(env: ManagerBasedRlEnv) -> Entity:
 
 
 def _upper(env: ManagerBasedRlEnv) -> UpperReferenceCommand:
-  return env.command_manager.get_term(UPPER_COMMAND)
+  return command_term(env, UPPER_COMMAND, UpperReferenceCommand)
+
+
+def _ids(ids: list[int] | slice, what: str) -> list[int]:
+  """A resolved SceneEntityCfg id field as a list: these terms index a few named links / joints,
+  never all of them (mjlab resolves 'all, in order' to slice(None))."""
+  if isinstance(ids, slice):
+    raise TypeError(f"{what}: expected a list of ids, got {ids} (all of the robot's)")
+  return ids
 
 
 def heading_frame_lin_vel_xy(robot: Entity) -> torch.Tensor:
@@ -142,7 +152,7 @@ def upper_reference_joints(env: ManagerBasedRlEnv) -> torch.Tensor:
 
 def amp_condition(env: ManagerBasedRlEnv) -> torch.Tensor:
   """(N, 1) 1 where the goal in force has zero velocity (the squat discriminator scores it)."""
-  loco: LocomotionCommand = env.command_manager.get_term(LOCO_COMMAND)
+  loco = command_term(env, LOCO_COMMAND, LocomotionCommand)
   return loco.zero_velocity.float()[:, None]
 
 
@@ -150,19 +160,19 @@ def amp_condition(env: ManagerBasedRlEnv) -> torch.Tensor:
 
 
 def lin_vel_xy_term(env: ManagerBasedRlEnv) -> torch.Tensor:
-  goal = env.command_manager.get_command(LOCO_COMMAND)
+  goal = command_tensor(env, LOCO_COMMAND)
   return cwi_rewards.lin_vel_xy_reward(heading_frame_lin_vel_xy(_robot(env)), goal[:, :2])
 
 
 def ang_vel_z_term(env: ManagerBasedRlEnv) -> torch.Tensor:
-  goal = env.command_manager.get_command(LOCO_COMMAND)
+  goal = command_tensor(env, LOCO_COMMAND)
   return cwi_rewards.ang_vel_z_reward(_robot(env).data.root_link_ang_vel_w[:, 2], goal[:, 2])
 
 
 def base_height_term(
   env: ManagerBasedRlEnv, sigma: float = cwi_rewards.BASE_HEIGHT_SIGMA_M
 ) -> torch.Tensor:
-  goal = env.command_manager.get_command(LOCO_COMMAND)
+  goal = command_tensor(env, LOCO_COMMAND)
   return cwi_rewards.base_height_reward(base_height(env, _robot(env)), goal[:, 3], sigma)
 
 
@@ -174,14 +184,14 @@ def upper_dof_pos_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> tor
 def tri_keypoint_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
   term = _upper(env)
   points = upper_keypoints_b(
-    _robot(env), list(asset_cfg.body_ids), term.reference.key_keypoint_offsets
+    _robot(env), _ids(asset_cfg.body_ids, "body_ids"), term.reference.key_keypoint_offsets
   )
   return cwi_rewards.tri_keypoint_reward(points, term.ref["body_keypoints"])
 
 
 def head_error_sq(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
   """|q_head - q_head^cmd|^2 (the head tracking term is this with a negative weight)."""
-  head: HeadCommand = env.command_manager.get_term(HEAD_COMMAND)
+  head = command_term(env, HEAD_COMMAND, HeadCommand)
   q = _robot(env).data.joint_pos[:, asset_cfg.joint_ids]
   return torch.sum((q - head.command) ** 2, dim=-1)
 
@@ -204,7 +214,7 @@ def fall(env: ManagerBasedRlEnv, minimum_height: float, limit_angle: float) -> t
 
 def upper_position_error(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
   """(N,) mean distance (m) of the K_u links to the reference, in the base frame."""
-  pos, _ = links_b(_robot(env), list(asset_cfg.body_ids))
+  pos, _ = links_b(_robot(env), _ids(asset_cfg.body_ids, "body_ids"))
   return (pos - _upper(env).ref["body_pos"]).norm(dim=-1).mean(dim=-1)
 
 
@@ -218,14 +228,14 @@ def upper_far(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg, threshold: floa
 
 def upper_rotation_error(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
   """(N,) mean angle (rad) between the K_u link orientations and the reference's (base frame)."""
-  _, rot = links_b(_robot(env), list(asset_cfg.body_ids))
+  _, rot = links_b(_robot(env), _ids(asset_cfg.body_ids, "body_ids"))
   ref = _upper(env).ref["body_rot"]
   return rotation_angle(ref.transpose(-1, -2) @ rot).mean(dim=-1)
 
 
 def _hand_points(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
   offsets = _upper(env).reference.hand_keypoint_offsets
-  return hand_keypoints_b(_robot(env), list(asset_cfg.site_ids), offsets)
+  return hand_keypoints_b(_robot(env), _ids(asset_cfg.site_ids, "site_ids"), offsets)
 
 
 def hand_position_error(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
@@ -242,21 +252,21 @@ def hand_rotation_error(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> to
 
 
 def lin_vel_error(env: ManagerBasedRlEnv) -> torch.Tensor:
-  goal = env.command_manager.get_command(LOCO_COMMAND)
+  goal = command_tensor(env, LOCO_COMMAND)
   return (heading_frame_lin_vel_xy(_robot(env)) - goal[:, :2]).norm(dim=-1)
 
 
 def yaw_rate_error(env: ManagerBasedRlEnv) -> torch.Tensor:
-  goal = env.command_manager.get_command(LOCO_COMMAND)
+  goal = command_tensor(env, LOCO_COMMAND)
   return (_robot(env).data.root_link_ang_vel_w[:, 2] - goal[:, 2]).abs()
 
 
 def height_error(env: ManagerBasedRlEnv) -> torch.Tensor:
-  goal = env.command_manager.get_command(LOCO_COMMAND)
+  goal = command_tensor(env, LOCO_COMMAND)
   return (base_height(env, _robot(env)) - goal[:, 3]).abs()
 
 
 def head_error(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
   """(N,) RMS neck joint error (rad)."""
-  n = len(asset_cfg.joint_ids)
+  n = len(_ids(asset_cfg.joint_ids, "joint_ids"))
   return torch.sqrt(head_error_sq(env, asset_cfg) / n)

@@ -30,7 +30,7 @@ class RandomUpperTargets:
     soft_limits: torch.Tensor,
     step_dt: float,
     num_envs: int,
-    device: torch.device,
+    device: str | torch.device,
     resample_s: float = RESAMPLE_S,
   ) -> None:
     spec = get_robot(robot)

@@ -111,7 +111,7 @@ def _read_rows(path: Path, start: int, stop: int):
       rows = min(CHUNK_FRAMES, stop - first)
       f.seek(header + first * row_bytes)
       chunk = np.empty((rows, *shape[1:]), dtype=dtype)
-      if f.readinto(memoryview(chunk).cast("B")) != rows * row_bytes:
+      if f.readinto(chunk.data.cast("B")) != rows * row_bytes:
         raise ValueError(f"{path}: truncated: fewer than {stop} rows")
       yield first, chunk
 

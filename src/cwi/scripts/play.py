@@ -11,10 +11,9 @@ above the task layer, the env and the learner.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 if TYPE_CHECKING:
   import torch
@@ -22,9 +21,16 @@ if TYPE_CHECKING:
 
 Agent = Literal["zero", "random"]
 Viewer = Literal["auto", "viser", "native", "none"]
-Policy = Callable[[object], "torch.Tensor"]
 UPPER_ERROR_METRIC = "upper_pos_error_m"
 HAND_ERROR_METRIC = "hand_pos_error_m"
+
+
+class Policy(Protocol):
+  """What the viewers and `run_headless` step with: observations (mjlab's viewers pass the
+  wrapper's TensorDict, whatever their protocol says) to actions; the parameter is named `obs`
+  as in mjlab's `PolicyProtocol`."""
+
+  def __call__(self, obs: Any) -> torch.Tensor: ...
 
 
 @dataclass(frozen=True)
@@ -76,7 +82,7 @@ def run_play(task: str, options: PlayOptions) -> int:
   """Play `task`; returns the exit status. An unknown task is a ValueError listing the CWI ids,
   a missing checkpoint a FileNotFoundError naming it (both before anything is built)."""
   # Imported here so that `cwi` can build its parser from `PlayOptions` without the env stack.
-  from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND
+  from cwi.env.commands import LOCO_COMMAND, UPPER_COMMAND, UpperReferenceCommandCfg, command_cfg
   from cwi.tasks.ids import parse_task_id
 
   parse_task_id(task)
@@ -109,7 +115,8 @@ def run_play(task: str, options: PlayOptions) -> int:
   else:
     env_cfg = registered_env_cfg(task, play=True)
     if options.dataset is not None:
-      env_cfg.commands[UPPER_COMMAND].dataset = options.dataset
+      upper = command_cfg(env_cfg.commands, UPPER_COMMAND, UpperReferenceCommandCfg)
+      upper.dataset = options.dataset
     if options.num_envs is not None:
       env_cfg.scene.num_envs = options.num_envs
   if options.viewer != "none":
@@ -166,6 +173,8 @@ def run_headless(env: RslRlVecEnvWrapper, policy: Policy, steps: int) -> None:
 
   base = env.unwrapped
   metrics = base.metrics_manager.cfg
+  if metrics is None:
+    raise TypeError("cwi play (headless) needs the task's metrics; the env has no metrics manager")
   # The metrics manager's cfg terms hold the resolved entity cfgs, so they can be evaluated as is.
   upper, hands = metrics[UPPER_ERROR_METRIC], metrics[HAND_ERROR_METRIC]
   per_second = max(1, round(1.0 / base.step_dt))

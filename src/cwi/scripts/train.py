@@ -35,16 +35,18 @@ from mjlab.rl import RslRlVecEnvWrapper
 from mjlab.utils.os import dump_yaml
 
 from cwi.checkpoints import CheckpointError, load_checkpoint, printable
+from cwi.env.commands import UPPER_COMMAND, UpperReferenceCommandCfg, command_cfg
 from cwi.env.grouped import CwiRlEnv
 from cwi.env.randomization import RandomizationCfg
 from cwi.files import write_json
 from cwi.learning.config import CwiPpoAlgorithmCfg, active_reward_groups
 from cwi.learning.distributed import ranks_from_env
+from cwi.learning.mc_ppo import MultiCriticPPO
 from cwi.learning.options import STUDENT_TASK_VARIANT, TrainOptions
 from cwi.learning.runner import CwiRunner
 from cwi.runs import SUMMARY_FILE, TrainedRun, checkpoint_path, last_checkpoint
 from cwi.tasks.env_cfg import make_env_cfg
-from cwi.tasks.ids import parse_task_id, task_id
+from cwi.tasks.ids import as_variant, parse_task_id, task_id
 from cwi.tasks.registry import registered_rl_cfg
 
 
@@ -66,10 +68,18 @@ class TrainingInterrupted(Exception):
     self.checkpoint = checkpoint
 
 
+def _updates(runner: CwiRunner) -> int:
+  """The learner's count of finished updates (rsl_rl's runner types `alg` as its PPO)."""
+  alg = runner.alg
+  if not isinstance(alg, MultiCriticPPO):
+    raise TypeError(f"the runner's learner is a {type(alg).__name__}, not CWI's MultiCriticPPO")
+  return alg.iteration
+
+
 def task_of(options: TrainOptions) -> str:
   if options.stage == "teacher":
     return task_id(options.robot, "teacher")
-  return task_id(options.robot, STUDENT_TASK_VARIANT[options.variant])
+  return task_id(options.robot, as_variant(STUDENT_TASK_VARIANT[options.variant]))
 
 
 def agent_cfg(options: TrainOptions) -> dict:
@@ -210,7 +220,8 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
   # Each process of a torchrun its own seed; only rank 0 writes the run folder.
   rank = ranks_from_env().global_rank
   env_cfg.seed = options.seed + rank
-  env_cfg.commands["upper"].source = options.upper_reference
+  upper = command_cfg(env_cfg.commands, UPPER_COMMAND, UpperReferenceCommandCfg)
+  upper.source = options.upper_reference
   configure_env(options.method, env_cfg, options.stage, training=True)
   train_cfg = agent_cfg(options)
   configure_agent(options.method, train_cfg, options.stage)
@@ -242,7 +253,7 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
       env.close()
     shutil.rmtree(run_dir, ignore_errors=True)
     raise
-  updates = runner.alg.iteration
+  updates = _updates(runner)
   start = time.time()
   stopped: BaseException | None = None
   try:
@@ -252,7 +263,7 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
   finally:
     seconds = time.time() - start
     try:
-      if isinstance(stopped, KeyboardInterrupt) and runner.alg.iteration > updates:
+      if isinstance(stopped, KeyboardInterrupt) and _updates(runner) > updates:
         # The policy after the last finished update, under the last finished iteration's name.
         runner.save(str(checkpoint_path(run_dir, runner.current_learning_iteration)))
     finally:
@@ -265,7 +276,7 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
   result = TrainResult(
     run_dir,
     checkpoint,
-    runner.alg.iteration - updates,
+    _updates(runner) - updates,
     seconds,
     sum(rewards) / len(rewards) if rewards else None,
     sum(lengths) / len(lengths) if lengths else None,

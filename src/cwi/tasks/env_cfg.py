@@ -15,8 +15,10 @@ from pathlib import Path
 from mjlab.envs import ManagerBasedRlEnvCfg
 from mjlab.envs import mdp as envs_mdp
 from mjlab.envs.mdp.actions import JointPositionActionCfg
+from mjlab.managers.command_manager import CommandTermCfg
 from mjlab.managers.metrics_manager import MetricsTermCfg
 from mjlab.managers.observation_manager import ObservationGroupCfg, ObservationTermCfg
+from mjlab.managers.reward_manager import RewardTermCfg
 from mjlab.managers.scene_entity_config import SceneEntityCfg
 from mjlab.managers.termination_manager import TerminationTermCfg
 from mjlab.scene import SceneCfg
@@ -89,7 +91,7 @@ def make_env_cfg(
     del observations["student"], observations["student_joint"]
   else:
     del observations["student_joint" if variant == "student" else "student"]
-  commands = {LOCO_COMMAND: LocomotionCommandCfg(robot=spec.name)}
+  commands: dict[str, CommandTermCfg] = {LOCO_COMMAND: LocomotionCommandCfg(robot=spec.name)}
   if spec.has_head:
     commands[HEAD_COMMAND] = HeadCommandCfg(robot=spec.name)
   # Last: its reset starts the episode from the data and reads the two commands above.
@@ -161,13 +163,13 @@ def proprio_terms(spec: RobotSpec, history: int | None = None) -> dict[str, Obse
   names are what `cwi.env.randomization` puts noise and delay on."""
   joints = {"asset_cfg": _joints(spec)}
   imu = {"sensor_name": "robot/imu_ang_vel"}
-  kw = {"history_length": history} if history else {}
+  n = history or 0  # 0: mjlab's default, no history.
   return {
-    "base_ang_vel": ObservationTermCfg(func=envs_mdp.builtin_sensor, params=imu, **kw),
-    "projected_gravity": ObservationTermCfg(func=envs_mdp.projected_gravity, **kw),
-    "joint_pos": ObservationTermCfg(func=envs_mdp.joint_pos_rel, params=joints, **kw),
-    "joint_vel": ObservationTermCfg(func=envs_mdp.joint_vel_rel, params=joints, **kw),
-    "last_action": ObservationTermCfg(func=envs_mdp.last_action, **kw),
+    "base_ang_vel": ObservationTermCfg(func=envs_mdp.builtin_sensor, params=imu, history_length=n),
+    "projected_gravity": ObservationTermCfg(func=envs_mdp.projected_gravity, history_length=n),
+    "joint_pos": ObservationTermCfg(func=envs_mdp.joint_pos_rel, params=joints, history_length=n),
+    "joint_vel": ObservationTermCfg(func=envs_mdp.joint_vel_rel, params=joints, history_length=n),
+    "last_action": ObservationTermCfg(func=envs_mdp.last_action, history_length=n),
   }
 
 
@@ -226,7 +228,8 @@ def _foot_contact_sensor(spec: RobotSpec) -> ContactSensorCfg:
 # Rewards, terminations, metrics.
 
 
-def _rewards(spec: RobotSpec) -> dict[str, GroupedRewardTermCfg]:
+def _rewards(spec: RobotSpec) -> dict[str, RewardTermCfg]:
+  """Every term a `GroupedRewardTermCfg` (typed as mjlab's base, which the env cfg's dict holds)."""
   w = {t.name: t.weight for t in PAPER_REWARD_TERMS}
   g = {t.name: t.group for t in PAPER_REWARD_TERMS}
   # Each regulariser goes with the group whose behaviour it mainly shapes: the base's tilt and the
@@ -239,9 +242,10 @@ def _rewards(spec: RobotSpec) -> dict[str, GroupedRewardTermCfg]:
   n_lower = len(spec.lower_joints)
 
   def actuators(names: tuple[str, ...]) -> dict[str, SceneEntityCfg]:
-    return {"asset_cfg": SceneEntityCfg("robot", actuator_names=names, preserve_order=True)}
+    cfg = SceneEntityCfg("robot", actuator_names=list(names), preserve_order=True)
+    return {"asset_cfg": cfg}
 
-  terms = {
+  terms: dict[str, RewardTermCfg] = {
     # loco
     "lin_vel_xy": GroupedRewardTermCfg(
       func=mdp.lin_vel_xy_term, weight=w["lin_vel_xy"], group=g["lin_vel_xy"]

@@ -31,6 +31,14 @@ def cwi_task_ids() -> list[str]:
   return [task_id(r, v) for r in ROBOT_TASK_NAMES for v in VARIANTS]
 
 
+def as_variant(name: str) -> Variant:
+  """`name` as a `Variant`; a ValueError lists the variants otherwise."""
+  for variant in VARIANTS:
+    if variant == name:
+      return variant
+  raise ValueError(f"unknown CWI variant '{name}'; expected one of {VARIANTS}")
+
+
 def parse_task_id(task: str) -> tuple[str, Variant]:
   """(robot, variant) of a CWI task id; a ValueError lists the known ids otherwise."""
   for robot in ROBOT_TASK_NAMES:
