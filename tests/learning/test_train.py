@@ -121,3 +121,25 @@ def test_each_ablation_trains(tmp_path, oli_dataset, name, stage) -> None:
   expected = {"no-mc": ["sum"], "no-amp": ["loco", "upper"]}.get(name, ["loco", "upper", "style"])
   assert heads == len(expected) and saved["cwi_value_heads"] == expected
   assert ("amp_state_dict" in saved) == (name != "no-amp")
+
+
+def test_standing_starts_are_a_run_fact(tmp_path, oli_dataset, teacher_run) -> None:
+  import shutil
+
+  from cwi.scripts.train import from_checkpoint_runs, training_env_cfg
+
+  standing = training_env_cfg(TrainOptions(dataset=str(oli_dataset), start_state="standing"))
+  assert standing.commands["upper"].reset is None  # type: ignore[attr-defined]
+  assert "upper_far" not in standing.terminations and "fall" in standing.terminations
+  data = training_env_cfg(TrainOptions(dataset=str(oli_dataset), start_state="data"))
+  assert data.commands["upper"].reset is not None and "upper_far" in data.terminations  # type: ignore[attr-defined]
+  # A resume keeps the run's start states unless it is given others (the curriculum's next stage).
+  run = tmp_path / "run"
+  shutil.copytree(teacher_run.run_dir, run)
+  summary = json.loads((run / "summary.json").read_text())
+  summary["options"]["start_state"] = "standing"
+  (run / "summary.json").write_text(json.dumps(summary))
+  checkpoint = str(run / teacher_run.checkpoint.name)
+  assert from_checkpoint_runs(TrainOptions(resume=checkpoint)).start_state == "standing"
+  resumed = from_checkpoint_runs(TrainOptions(resume=checkpoint, start_state="data"))
+  assert resumed.start_state == "data"

@@ -14,6 +14,7 @@ Stage = Literal["teacher", "student"]
 StudentVariant = Literal["deploy", "joint"]
 Distillation = Literal["rl+bc", "bc", "rl"]
 UpperReference = Literal["m_u", "random_joints"]
+StartState = Literal["data", "standing"]
 STUDENT_TASK_VARIANT = {"deploy": "student", "joint": "student_joint"}
 
 
@@ -57,4 +58,11 @@ class TrainOptions:
   num_steps_per_env: int = 24
   upper_reference: UpperReference = "m_u"
   """Training references of the upper body: M_u (CWI) or random joint targets (w/o AMASS-up)."""
+  start_state: StartState | None = None
+  """How training episodes start: data (the paper's: legs and base from an M_l frame, arms from the
+  M_u frame) or standing (mjlab's reset: the nominal standing pose at the env origin, and no
+  upper_far termination, since the arms then start away from their reference). Left out: the
+  `--resume` run's, else data. standing is a first curriculum stage for small budgets, and giving
+  data to `--resume` a standing run is the next one (docs/cpu_recipe.md); `cwi eval` starts from
+  the data either way."""
   randomization: bool = True

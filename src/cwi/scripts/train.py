@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from datetime import datetime
 from pathlib import Path
 
+from mjlab.envs import ManagerBasedRlEnvCfg
 from mjlab.rl import RslRlVecEnvWrapper
 from mjlab.utils.os import dump_yaml
 
@@ -45,7 +46,7 @@ from cwi.learning.mc_ppo import MultiCriticPPO
 from cwi.learning.options import STUDENT_TASK_VARIANT, TrainOptions
 from cwi.learning.runner import CwiRunner
 from cwi.runs import SUMMARY_FILE, TrainedRun, checkpoint_path, last_checkpoint
-from cwi.tasks.env_cfg import make_env_cfg
+from cwi.tasks.env_cfg import make_env_cfg, use_standing_starts
 from cwi.tasks.ids import as_variant, parse_task_id, task_id
 from cwi.tasks.registry import registered_rl_cfg
 
@@ -114,6 +115,8 @@ def agent_cfg(options: TrainOptions) -> dict:
 
 RUN_FIXES = ("robot", "variant", "method", "dataset", "amp", "single_critic")
 """What a `--resume` checkpoint's run fixes (its task, method, data and learner)."""
+RUN_DEFAULTS = ("start_state",)
+"""What a `--resume` run gives the options left out; a given one wins (a curriculum step)."""
 TEACHER_FIXES = ("robot", "method", "dataset", "amp")
 """What a `--teacher` checkpoint's run fixes for its student (robot and data: the student acts on
 the teacher's body and is rewarded by its discriminators; method and AMP mode: its stage)."""
@@ -160,6 +163,11 @@ def from_checkpoint_runs(options: TrainOptions) -> TrainOptions:
     run = _open_run("--resume", options.resume)
     if run.summary is not None:
       options = take_from_run(options, run, "--resume", RUN_FIXES)
+      recorded = run.options
+      options = replace(
+        options,
+        **{k: recorded[k] for k in RUN_DEFAULTS if getattr(options, k) is None and k in recorded},
+      )
       if run.task != task_of(options):
         raise ValueError(
           f"--resume {printable(options.resume, 400)}: a checkpoint of {run.task}, this run "
@@ -200,29 +208,42 @@ def new_run_dir(parent: Path, name: str) -> Path:
   raise FileExistsError(f"{parent}: no free run folder name for {name}")
 
 
-def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> TrainResult:
-  from cwi.variants import configure_agent, configure_env, stage_options
+def training_env_cfg(options: TrainOptions) -> ManagerBasedRlEnvCfg:
+  """The env cfg a run of `options` (completed from its checkpoint runs) trains on: the
+  registered task's (make_env_cfg) at the options' size, data and randomisation, with its upper
+  reference, its method's changes and its start states."""
+  from cwi.variants import configure_env
 
-  if options.num_envs < 1 or options.max_iterations < 1:
-    raise ValueError("num_envs and max_iterations must be at least 1")
-  options = from_checkpoint_runs(options)
-  options = stage_options(options.method, options)
-  if options.method != "cwi" and not options.run_name:
-    options.run_name = options.method
-  task = task_of(options)
-  # The registered task's cfg (make_env_cfg), at these options' size, data and randomisation.
   env_cfg = make_env_cfg(
-    *parse_task_id(task),
+    *parse_task_id(task_of(options)),
     options.dataset,
     options.num_envs,
     randomization=RandomizationCfg(enabled=options.randomization),
   )
-  # Each process of a torchrun its own seed; only rank 0 writes the run folder.
-  rank = ranks_from_env().global_rank
-  env_cfg.seed = options.seed + rank
   upper = command_cfg(env_cfg.commands, UPPER_COMMAND, UpperReferenceCommandCfg)
   upper.source = options.upper_reference
   configure_env(options.method, env_cfg, options.stage, training=True)
+  if options.start_state == "standing":  # After the method's own reset choices: it overrides them.
+    use_standing_starts(env_cfg)
+  return env_cfg
+
+
+def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> TrainResult:
+  from cwi.variants import configure_agent, stage_options
+
+  if options.num_envs < 1 or options.max_iterations < 1:
+    raise ValueError("num_envs and max_iterations must be at least 1")
+  options = from_checkpoint_runs(options)
+  if options.start_state is None:
+    options = replace(options, start_state="data")
+  options = stage_options(options.method, options)
+  if options.method != "cwi" and not options.run_name:
+    options.run_name = options.method
+  task = task_of(options)
+  env_cfg = training_env_cfg(options)
+  # Each process of a torchrun its own seed; only rank 0 writes the run folder.
+  rank = ranks_from_env().global_rank
+  env_cfg.seed = options.seed + rank
   train_cfg = agent_cfg(options)
   configure_agent(options.method, train_cfg, options.stage)
   stamp = datetime.now().strftime("%Y-%m-%d_%H-%M-%S")

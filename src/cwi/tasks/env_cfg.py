@@ -36,6 +36,7 @@ from cwi.env.commands import (
   HeadCommandCfg,
   LocomotionCommandCfg,
   UpperReferenceCommandCfg,
+  command_cfg,
 )
 from cwi.env.grouped import GroupedRewardTermCfg
 from cwi.env.randomization import PRIVILEGED_PHYSICS_TERMS, RandomizationCfg, apply_randomization
@@ -134,6 +135,15 @@ def make_env_cfg(
   noisy = [g for g in ("teacher", "student", "student_joint") if g in cfg.observations]
   apply_randomization(cfg, spec, randomization or RandomizationCfg(), noisy_groups=noisy)
   return cfg
+
+
+def use_standing_starts(cfg: ManagerBasedRlEnvCfg) -> None:
+  """Training episodes of `cfg` start standing (in place): no start state from the data (mjlab's
+  `reset_scene_to_default` puts the robot at its nominal pose at the env origin, at rest) and no
+  `upper_far` termination, since the arms then start away from their reference. The
+  `--start-state standing` curriculum stage of `cwi train` (docs/cpu_recipe.md)."""
+  command_cfg(cfg.commands, UPPER_COMMAND, UpperReferenceCommandCfg).reset = None
+  cfg.terminations.pop("upper_far", None)
 
 
 # Observations.
