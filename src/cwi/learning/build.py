@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar, get_args
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar, get_args, runtime_checkable
 
 from rsl_rl.env import VecEnv
 from rsl_rl.models import MLPModel
@@ -36,6 +36,15 @@ A = TypeVar("A", bound="MultiCriticPPO")
 TEACHER_DISCRIMINATORS = get_args(TeacherDiscriminators)
 TEACHER_ACTOR_CFG = "cwi_actor_cfg"
 """Checkpoint `infos` key holding the actor's model cfg, so a student can rebuild its teacher."""
+
+
+@runtime_checkable
+class WrapperEnv(Protocol):
+  """What the build reads of rsl_rl's VecEnv beyond its own fields: the env it wraps (mjlab's
+  `RslRlVecEnvWrapper.unwrapped`; a test env may be its own)."""
+
+  @property
+  def unwrapped(self) -> Any: ...
 
 
 def build_multi_critic_ppo(
@@ -74,6 +83,11 @@ def build_multi_critic_ppo(
     with_teacher_actions=distill,
     device=device,
   )
+  if not isinstance(env, WrapperEnv):
+    raise TypeError(
+      "the learner needs a VecEnv with the env it wraps as `unwrapped` (mjlab's "
+      f"RslRlVecEnvWrapper), got {type(env).__name__}"
+    )
   unwrapped = env.unwrapped
   amp = _amp(learner.amp, unwrapped, obs, device)
   teacher = None

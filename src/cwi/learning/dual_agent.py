@@ -33,6 +33,9 @@ from cwi.learning.mc_ppo import MultiCriticPPO, clipped_surrogate
 class SplitMLP(nn.Module):
   """One MLP per part, all on the same input; part i writes the output indices `parts[i]`."""
 
+  inverse: torch.Tensor
+  """The buffer that restores the output order from cat(parts)."""
+
   def __init__(
     self,
     input_dim: int,
@@ -72,7 +75,7 @@ class SplitMLPModel(MLPModel):
     distribution_cfg: dict | None = None,
   ) -> None:
     super().__init__(
-      obs, obs_groups, obs_set, output_dim, hidden_dims, activation, obs_normalization,
+      obs, obs_groups, obs_set, output_dim, list(hidden_dims), activation, obs_normalization,
       distribution_cfg,
     )  # fmt: skip
     if sum(len(p) for p in parts) != output_dim:

@@ -33,7 +33,7 @@ from cwi.learning.bc import bc_loss
 from cwi.learning.build import build_multi_critic_ppo
 from cwi.learning.config import AMP_COND_OBS, AMP_OBS, STYLE_GROUP, CwiLearnerCfg
 from cwi.learning.distributed import broadcast_module
-from cwi.learning.storage import GroupedRolloutStorage
+from cwi.learning.storage import GroupedRolloutStorage, required
 
 VALUE_HEADS_KEY = "cwi_value_heads"
 """Checkpoint key: the groups of the critic's value heads, in order (["sum"] for one critic)."""
@@ -141,7 +141,8 @@ class MultiCriticPPO(PPO):
       groups = groups.sum(dim=-1, keepdim=True)
     if "time_outs" in extras:
       time_outs = extras["time_outs"].to(self.device)
-      groups = bootstrap_time_outs(groups, self.transition.values, time_outs, self.gamma)
+      values = required(self.transition.values, "transition.values")
+      groups = bootstrap_time_outs(groups, values, time_outs, self.gamma)
     self.last_group_rewards = groups.mean(dim=0)
     self.transition.rewards = groups
     self.transition.dones = dones
@@ -179,7 +180,8 @@ class MultiCriticPPO(PPO):
       # Auto-reset envs: score the window the episode ended with, not the new episode's.
       windows[extras["amp_terminal_ids"]] = extras["amp_terminal"].to(self.device)
     # The goal in force during the transition: the flag observed before the step.
-    zero_velocity = self.transition.observations[AMP_COND_OBS][:, 0] > 0.5
+    before = required(self.transition.observations, "transition.observations")
+    zero_velocity = before[AMP_COND_OBS][:, 0] > 0.5
     style = self.amp.reward(windows, zero_velocity)
     groups[:, self.style_index] = self.style_weight * style * self.step_dt
     self.amp.record(windows, zero_velocity)
@@ -199,7 +201,7 @@ class MultiCriticPPO(PPO):
     bc_lambda = self.bc.value(self.iteration) if self.bc is not None else 0.0
     updates = 0
     for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
-      original = batch.observations.batch_size[0]
+      original = required(batch.observations, "batch.observations").batch_size[0]
       if self.symmetry is not None:
         # rsl_rl's mirror augmentation: the mini-batch gains the mirrored samples.
         self.symmetry.augment_batch(batch, original)
@@ -208,10 +210,15 @@ class MultiCriticPPO(PPO):
       # KL, entropy and BC on the rollout's own samples (the mirrored ones have no old policy).
       params = tuple(p[:original] for p in self.actor.output_distribution_params)
       entropy = self.actor.output_entropy[:original]
-      self._adapt_learning_rate(batch.old_distribution_params, params)
+      old_params = required(batch.old_distribution_params, "batch.old_distribution_params")
+      self._adapt_learning_rate(old_params, params)
 
-      surrogate = self._surrogate_loss(batch, normalize_per_group(batch.advantages))
-      value_losses = self._value_losses(values, batch.values, batch.returns)
+      # Read after the augmentation, which replaces these fields with the repeated ones.
+      advantages = required(batch.advantages, "batch.advantages")
+      old_values = required(batch.values, "batch.values")
+      returns = required(batch.returns, "batch.returns")
+      surrogate = self._surrogate_loss(batch, normalize_per_group(advantages))
+      value_losses = self._value_losses(values, old_values, returns)
       value_loss = value_losses.sum()
       loss = self.rl_coef * (
         surrogate + self.value_loss_coef * value_loss - self.entropy_coef * entropy.mean()
@@ -220,7 +227,8 @@ class MultiCriticPPO(PPO):
       for name, v in zip(self._head_names(), value_losses, strict=True):
         terms[f"value_{name}"] = v
       if self.bc is not None:
-        imitation = bc_loss(self.actor.output_mean[:original], batch.privileged_actions)
+        teacher = required(batch.privileged_actions, "batch.privileged_actions")
+        imitation = bc_loss(self.actor.output_mean[:original], teacher)
         loss = loss + bc_lambda * imitation
         terms["bc"] = imitation
       if self.symmetry is not None:

@@ -86,8 +86,12 @@ class CwiRunner(MjlabOnPolicyRunner):
       self.env.unwrapped.common_step_counter = int(env_state["common_step_counter"])
     manager = self.env.unwrapped.command_manager
     for name, state in (infos.get(ENV_TERM_STATE) or {}).items():
-      if name in manager.active_terms and hasattr(manager.get_term(name), "load_state_dict"):
-        manager.get_term(name).load_state_dict(state)
+      if name not in manager.active_terms:
+        continue
+      # Only some terms keep a state (a baseline's curriculum): CommandTerm declares none.
+      load_state = getattr(manager.get_term(name), "load_state_dict", None)
+      if load_state is not None:
+        load_state(state)
     return infos
 
 

@@ -3,11 +3,23 @@ and, for distillation, the teacher's action means recorded at the same states.""
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import torch
 from rsl_rl.storage import RolloutStorage
 from tensordict import TensorDict
 
 TEACHER_ACTIONS_KEY = "_teacher_actions"
+
+_T = TypeVar("_T")
+
+
+def required(value: _T | None, name: str) -> _T:
+  """`value`, one of rsl_rl's Optional transition / batch fields, which the rollout or the
+  mini-batch generator fills before it is read; a RuntimeError naming the field when it is None."""
+  if value is None:
+    raise RuntimeError(f"{name} is None: the rollout step or mini-batch did not fill it")
+  return value
 
 
 class GroupedRolloutStorage(RolloutStorage):
@@ -49,26 +61,29 @@ class GroupedRolloutStorage(RolloutStorage):
     step = self.step
     if step >= self.num_transitions_per_env:
       raise OverflowError("rollout storage is full; call clear() before adding transitions")
-    rewards, values = transition.rewards, transition.values
+    rewards = required(transition.rewards, "transition.rewards")
     if rewards.shape != (self.num_envs, self.num_groups):
       raise ValueError(
         f"grouped rewards must be ({self.num_envs}, {self.num_groups}), got {tuple(rewards.shape)}"
       )
-    self.observations[step].copy_(transition.observations)
-    self.actions[step].copy_(transition.actions)
+    self.observations[step].copy_(required(transition.observations, "transition.observations"))
+    self.actions[step].copy_(required(transition.actions, "transition.actions"))
     self.rewards[step].copy_(rewards)
-    self.dones[step].copy_(transition.dones.view(-1, 1))
-    self.values[step].copy_(values)
-    self.actions_log_prob[step].copy_(transition.actions_log_prob.view(-1, 1))
-    if self.distribution_params is None:
-      self.distribution_params = tuple(
-        torch.zeros(self.num_transitions_per_env, *p.shape, device=self.device)
-        for p in transition.distribution_params
+    self.dones[step].copy_(required(transition.dones, "transition.dones").view(-1, 1))
+    self.values[step].copy_(required(transition.values, "transition.values"))
+    log_prob = required(transition.actions_log_prob, "transition.actions_log_prob")
+    self.actions_log_prob[step].copy_(log_prob.view(-1, 1))
+    params = required(transition.distribution_params, "transition.distribution_params")
+    stored = self.distribution_params
+    if stored is None:
+      stored = self.distribution_params = tuple(
+        torch.zeros(self.num_transitions_per_env, *p.shape, device=self.device) for p in params
       )
-    for i, p in enumerate(transition.distribution_params):
-      self.distribution_params[i][step].copy_(p)
+    for i, p in enumerate(params):
+      stored[i][step].copy_(p)
     if self.teacher_actions is not None:
-      self.teacher_actions[step].copy_(transition.privileged_actions)
+      teacher = required(transition.privileged_actions, "transition.privileged_actions")
+      self.teacher_actions[step].copy_(teacher)
     self._save_hidden_states(transition.hidden_states)
     self.step += 1
 
@@ -86,7 +101,8 @@ class GroupedRolloutStorage(RolloutStorage):
     try:
       for batch in super().mini_batch_generator(num_mini_batches, num_epochs):
         if self.teacher_actions is not None:
-          batch.privileged_actions = batch.observations[TEACHER_ACTIONS_KEY]
+          observations = required(batch.observations, "batch.observations")
+          batch.privileged_actions = observations[TEACHER_ACTIONS_KEY]
         yield batch
     finally:
       self.observations = full
