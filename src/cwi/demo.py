@@ -1,8 +1,12 @@
-"""`cwi demo`: the whole pipeline on a fresh machine, with no data, in minutes on a CPU.
+"""`cwi demo`: the trained policy we ship, then the whole pipeline on a fresh machine, with no data,
+in minutes on a CPU.
 
-Synthetic dataset (motion -> retarget -> M_u / M_l) -> teacher (multi-critic PPO with dual AMP)
-for a few iterations -> student (PPO + annealed BC from that teacher) for a few iterations ->
-the student evaluated on fresh episodes -> `report.json` / `report.txt`. A few iterations train
+First the shipped Oli student (`cwi.examples.shipped_policy`) in plain MuJoCo (`cwi sim2sim`) over
+the mixed 60 s command script (`cwi.examples.MIXED_SCRIPT`), its tracking errors printed and a
+video written where offscreen rendering works. Then: synthetic dataset (motion -> retarget ->
+M_u / M_l) -> teacher (multi-critic PPO with dual AMP) for a few iterations -> student (PPO +
+annealed BC from that teacher) for a few iterations -> the student evaluated on fresh episodes ->
+`report.json` / `report.txt`. A few iterations train
 nothing useful; the demo shows that every stage runs and what each writes, not a good policy.
 """
 
@@ -29,6 +33,11 @@ class DemoOptions:
   eval_episode_s: float = 5.0
   device: str = "cpu"
   seed: int = 0
+  shipped_policy: bool = True
+  """First drive the shipped trained student through the mixed 60 s script in sim2sim."""
+  video: bool = True
+  """Record that run to `<out>/shipped_policy.mp4` (skipped, with the reason, where offscreen
+  rendering is unavailable: set MUJOCO_GL=egl or osmesa on a headless machine)."""
 
 
 class _CommonTrainOptions(TypedDict):
@@ -58,6 +67,7 @@ def run_demo(options: DemoOptions, log: Callable[[str], None] = print) -> dict:
 
     torch.set_num_threads(1)
   started = time.time()
+  shipped = run_shipped_policy(options, out, log) if options.shipped_policy else None
   log(f"[demo 1/4] synthetic dataset for {options.robot} (built once, then cached)")
   dataset = ensure_synthetic_dataset(options.robot)
   log(f"           {dataset}")
@@ -107,6 +117,7 @@ def run_demo(options: DemoOptions, log: Callable[[str], None] = print) -> dict:
     "teacher_checkpoint": str(teacher.checkpoint),
     "student_checkpoint": str(student.checkpoint),
     "evaluation": evaluation,
+    "shipped_policy": shipped,
     "seconds": round(time.time() - started, 1),
   }
   write_json(out / "report.json", report)
@@ -117,12 +128,73 @@ def run_demo(options: DemoOptions, log: Callable[[str], None] = print) -> dict:
   return report
 
 
+SHIPPED_SUMMARY_KEYS = (
+  ("fall_count", "falls", "", "{}"),
+  ("lin_vel_error_mean", "velocity error", "m/s", "{:.3f}"),
+  ("yaw_rate_error_mean", "yaw-rate error", "rad/s", "{:.3f}"),
+  ("height_error_mean", "height error", "m", "{:.3f}"),
+)
+"""(sim2sim summary key, label, unit, format) of the shipped policy's figures in the report."""
+
+
+def run_shipped_policy(options: DemoOptions, out: Path, log: Callable[[str], None]) -> dict | None:
+  """The shipped student through the mixed script in sim2sim: its summary (plus the export), or
+  None (said in the log) where no policy is shipped for the robot."""
+  from cwi.deploy.sim2sim import Sim2simOptions, run_sim2sim
+  from cwi.examples import MIXED_SCRIPT, shipped_policy
+
+  try:
+    export = shipped_policy(options.robot)
+  except FileNotFoundError as err:
+    log(f"[demo 0/4] skipped: {err}")
+    return None
+  log(f"[demo 0/4] the shipped trained student ({export}) in sim2sim: {MIXED_SCRIPT.name}")
+  run = Sim2simOptions(
+    export=str(export),
+    commands=str(MIXED_SCRIPT),
+    duration_s=60.0,
+    continue_after_fall=True,
+    log_file=str(out / "shipped_policy_sim2sim.json"),
+    quiet=True,
+    video=str(out / "shipped_policy.mp4") if options.video else None,
+  )
+  if run.video is not None:
+    import os
+    import sys
+
+    from cwi.deploy.video import rendering_error
+
+    if "mujoco" not in sys.modules and not os.environ.get("MUJOCO_GL"):
+      # mujoco picks its GL backend when imported; glfw needs a display, EGL does not.
+      os.environ.setdefault("MUJOCO_GL", "glfw" if os.environ.get("DISPLAY") else "egl")
+
+    reason = rendering_error()
+    if reason is not None:
+      log(f"           no video: {reason}")
+      run.video = None
+  summary = run_sim2sim(run, log=log)
+  summary = {**summary, "fall_count": len(summary["falls"]), "export": str(export)}
+  log("           " + _shipped_line(summary))
+  return summary
+
+
+def _shipped_line(summary: dict) -> str:
+  parts = [
+    f"{label} {fmt.format(summary[key])}{' ' + unit if unit else ''}"
+    for key, label, unit, fmt in SHIPPED_SUMMARY_KEYS
+    if summary.get(key) is not None
+  ]
+  return "shipped policy over 60 s: " + ", ".join(parts)
+
+
 def format_report(report: dict) -> str:
   from cwi.evaluation.protocol import format_table
 
+  shipped = report.get("shipped_policy")
   return (
     f"CWI demo ({report['robot']}, {report['seconds']} s)\n"
-    f"  teacher  {report['teacher_checkpoint']}\n"
-    f"  student  {report['student_checkpoint']}\n"
-    f"{format_table(report['evaluation'])}\n"
+    + (f"  {_shipped_line(shipped)}\n  ({shipped['export']})\n" if shipped else "")
+    + f"  teacher  {report['teacher_checkpoint']}\n"
+    + f"  student  {report['student_checkpoint']}\n"
+    + f"{format_table(report['evaluation'])}\n"
   )

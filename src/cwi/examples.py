@@ -20,6 +20,10 @@ DATA_DIR = Path(__file__).parent / "data"
 CMU_ARCHIVE = DATA_DIR / "cmu_bvh.tar.xz"
 CMU_README = DATA_DIR / "cmu_bvh.README.md"
 CMU_CLIP_COUNT = 16
+MIXED_SCRIPT = DATA_DIR / "commands" / "mixed_60s.yaml"
+"""The mixed 60 s command script: stand, neck, walk, turn, lower the base, step back, sideways."""
+SHIPPED_POLICIES = DATA_DIR / "policies"
+"""`<robot>/`: the trained student we ship (`cwi export` output, plus provenance.json)."""
 CACHE_ENV = "CWI_CACHE_DIR"
 """Where extracted example data goes; default ~/.cache/cwi."""
 
@@ -82,6 +86,19 @@ def cmu_clips(cache: str | Path | None = None) -> Path:
         raise
   finally:
     shutil.rmtree(tmp, ignore_errors=True)
+  return folder
+
+
+def shipped_policy(robot: str = "oli") -> Path:
+  """The export folder of the trained `robot` student shipped with the project (what `cwi sim2sim`
+  and `cwi teleop` use when given no export); FileNotFoundError names what is shipped otherwise."""
+  folder = SHIPPED_POLICIES / robot
+  if not (folder / "policy.json").is_file():
+    shipped = sorted(p.parent.name for p in SHIPPED_POLICIES.glob("*/policy.json"))
+    raise FileNotFoundError(
+      f"{folder}: no shipped policy for robot '{robot}' (shipped: {', '.join(shipped) or 'none'});"
+      " give an export folder (`cwi export`)"
+    )
   return folder
 
 

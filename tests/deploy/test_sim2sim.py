@@ -634,3 +634,81 @@ def test_the_teleop_page_drives_the_simulated_robot(student_export, tmp_path) ->
     np.testing.assert_allclose(obs[loco.offset : loco.offset + 4], command.loco, atol=1e-6)
     got = obs[hands.offset : hands.offset + 18]
     np.testing.assert_allclose(got, command.hand_keypoints, atol=1e-6)
+
+
+@pytest.fixture
+def as_shipped(student_export, tmp_path, monkeypatch) -> Path:
+  """`student_export` standing in for the shipped Oli policy (`cwi.examples.SHIPPED_POLICIES`)."""
+  shipped = tmp_path / "policies"
+  shutil.copytree(student_export, shipped / "oli")
+  monkeypatch.setattr("cwi.examples.SHIPPED_POLICIES", shipped)
+  return shipped / "oli"
+
+
+def test_without_an_export_sim2sim_runs_the_shipped_policy(as_shipped, tmp_path, monkeypatch):
+  from cwi.examples import MIXED_SCRIPT
+
+  monkeypatch.chdir(tmp_path)
+  summary = run_sim2sim(
+    Sim2simOptions(commands=str(MIXED_SCRIPT), duration_s=1.0, continue_after_fall=True),
+    log=lambda _: None,
+  )
+  log = json.loads((tmp_path / "sim2sim.json").read_text())  # Not into the package's folder.
+  assert log["export"] == str(as_shipped) and summary["policy_steps"] == 50
+  assert not (as_shipped / "sim2sim.json").exists()
+
+
+def test_no_shipped_policy_is_named(tmp_path, monkeypatch) -> None:
+  from cwi.examples import shipped_policy
+
+  monkeypatch.setattr("cwi.examples.SHIPPED_POLICIES", tmp_path)
+  with pytest.raises(FileNotFoundError, match="no shipped policy for robot 'g1'"):
+    shipped_policy("g1")
+  with pytest.raises(FileNotFoundError, match="no shipped policy"):
+    Sim2sim(Sim2simOptions())
+
+
+def test_the_mixed_script_is_within_the_oli_policy_s_ranges(student_export) -> None:
+  """Every keyframe of the 60 s script passes the checks a script gets against an Oli export."""
+  from cwi.examples import MIXED_SCRIPT
+
+  _, policy = load_export(str(student_export), "policy")
+  sim = Sim2sim(Sim2simOptions(export=str(student_export)))
+  source = ScriptSource(MIXED_SCRIPT, sim.nominal, ScriptLimits.of(policy))
+  walk, squat, side = source.command(19.0), source.command(38.0), source.command(52.0)
+  assert walk.loco[0] == pytest.approx(0.5) and squat.loco[3] == pytest.approx(0.72)
+  assert side.loco[1] == pytest.approx(0.3) and source.command(60.0).loco == pytest.approx(
+    [0, 0, 0, 0.88]
+  )
+
+
+def test_demo_drives_the_shipped_policy_through_the_mixed_script(as_shipped, tmp_path) -> None:
+  from cwi.demo import DemoOptions, format_report, run_shipped_policy
+
+  lines: list[str] = []
+  summary = run_shipped_policy(DemoOptions(video=False), tmp_path, lines.append)
+  assert (
+    summary is not None
+    and summary["duration_s"] == pytest.approx(60.0)
+    and summary["export"] == str(as_shipped)
+  )
+  assert (tmp_path / "shipped_policy_sim2sim.json").is_file()
+  assert any(line.strip().startswith("shipped policy over 60 s: falls") for line in lines)
+  report = {"robot": "oli", "seconds": 1.0, "teacher_checkpoint": "t", "student_checkpoint": "s"}
+  text = format_report({**report, "shipped_policy": summary, "evaluation": _EMPTY_EVAL})
+  assert "velocity error" in text and "height error" in text
+  skipped: list[str] = []
+  assert run_shipped_policy(DemoOptions(robot="g1"), tmp_path, skipped.append) is None
+  assert "skipped" in skipped[0] and "'g1'" in skipped[0]
+
+
+_EMPTY_EVAL = {"task": "Cwi-Student-Oli", "checkpoint": {"path": "s"}, "metrics": {}}
+
+
+def test_teleop_reads_the_shipped_policy_by_default(as_shipped, monkeypatch) -> None:
+  from cwi.deploy.teleop import app
+
+  read: list[dict] = []
+  monkeypatch.setattr(app.TeleopConfig, "from_metadata", lambda meta: read.append(meta) or "cfg")
+  assert app.load_config(app.TeleopOptions()) == "cfg"
+  assert read == [json.loads((as_shipped / "policy.json").read_text())]

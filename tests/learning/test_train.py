@@ -76,6 +76,7 @@ def test_demo_runs_every_stage_and_writes_its_report(tmp_path, oli_dataset, monk
     student_iterations=1,
     eval_episodes=2,
     eval_episode_s=0.2,
+    shipped_policy=False,  # tests/deploy/test_sim2sim.py runs that stage
   )
   lines: list[str] = []
   report = run_demo(options, log=lines.append)

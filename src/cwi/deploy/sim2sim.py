@@ -58,8 +58,9 @@ class SimulationDiverged(RuntimeError):
 
 @dataclass
 class Sim2simOptions:
-  export: str
-  """The `cwi export` folder (or its `<name>.json`)."""
+  export: str | None = None
+  """The `cwi export` folder (or its `<name>.json`); default: the trained Oli student shipped with
+  the project (`cwi.examples.shipped_policy`)."""
   name: str = "policy"
   """The export's file stem: `<name>.onnx`, `<name>.json`."""
   mjcf: str | None = None
@@ -95,7 +96,8 @@ class Sim2simOptions:
   fall_max_tilt_deg: float | None = None
   """A fall: base tilted more than this (default: training's, policy.json)."""
   log_file: str | None = None
-  """The run's JSON log; default `<export>/sim2sim.json`."""
+  """The run's JSON log; default `<export>/sim2sim.json` (`./sim2sim.json` for the shipped
+  policy, whose folder belongs to the installed package)."""
   quiet: bool = False
   """No status lines (the summary is still printed)."""
   teleop_host: str = "127.0.0.1"
@@ -205,6 +207,15 @@ class StepInfo:
   fall: str | None
 
 
+def export_of(options: Sim2simOptions) -> str:
+  """The export `options` run: theirs, else the shipped Oli student."""
+  if options.export is not None:
+    return options.export
+  from cwi.examples import shipped_policy
+
+  return str(shipped_policy("oli"))
+
+
 class Sim2sim:
   """The exported policy in plain MuJoCo, one policy step at a time."""
 
@@ -214,7 +225,8 @@ class Sim2sim:
     from cwi.deploy.observation import Fifo, Observation, SensorNoise
 
     self.options = options
-    self.folder, self.policy = load_export(options.export, options.name)
+    export = export_of(options)
+    self.folder, self.policy = load_export(export, options.name)
     policy = self.policy
     self.model, self.mjcf = load_scene(self.folder, policy, options.mjcf)
     self.data = mujoco.MjData(self.model)
@@ -247,9 +259,7 @@ class Sim2sim:
       else policy.fall.max_tilt_rad
     )
     self.nominal = nominal_command(policy, self.model)
-    self.source = make_source(
-      options, metadata_path(options.export, options.name), policy, self.nominal
-    )
+    self.source = make_source(options, metadata_path(export, options.name), policy, self.nominal)
     self.steps = 0
     self.reset()
 
@@ -342,7 +352,8 @@ def run_sim2sim(options: Sim2simOptions, log: Callable[[str], None] = print) -> 
   if options.video and (min(options.video_size) < 1 or options.video_fps <= 0):
     raise ValueError(f"video: size {options.video_size} and fps {options.video_fps} must be > 0")
   sim = Sim2sim(options)
-  log_path = Path(options.log_file) if options.log_file else sim.folder / "sim2sim.json"
+  folder = sim.folder if options.export else Path(".")
+  log_path = Path(options.log_file) if options.log_file else folder / "sim2sim.json"
   viewer = None
   recording = None  # (VideoOut, renderer, camera), opened together
   every = 1

@@ -98,3 +98,24 @@ def open_video(model, base_body: int, target: str, fps: float, size: tuple[int, 
   camera.trackbodyid = base_body
   camera.distance, camera.azimuth, camera.elevation = 3.0, 135.0, -15.0
   return VideoOut(target, fps, log), renderer, camera
+
+
+def rendering_error() -> str | None:
+  """None when MuJoCo can render offscreen here (with this process's MUJOCO_GL), else why not.
+  Probed in a child process: a failed GL backend can abort the process that tries it (glfw
+  without a display, then EGL, aborts in libc++ here)."""
+  import subprocess
+  import sys
+
+  probe = "from cwi.deploy.video import make_renderer; import mujoco; "
+  probe += "make_renderer(mujoco.MjModel.from_xml_string('<mujoco/>'), 16, 16).close()"
+  try:
+    done = subprocess.run(
+      [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=False
+    )
+  except (OSError, subprocess.TimeoutExpired) as err:
+    return f"the rendering probe did not run ({type(err).__name__}: {err})"
+  if done.returncode == 0:
+    return None
+  lines = [line for line in done.stderr.splitlines() if line.strip()]
+  return lines[-1] if lines else f"the rendering probe exited with {done.returncode}"

@@ -19,7 +19,8 @@ from cwi.deploy.teleop.mapping import TeleopConfig
 class TeleopOptions:
   policy: str | None = None
   """An export's policy.json (or its folder); the teleop reads the command ranges, hand frames,
-  neck joints and geometry from it. Without it, `robot`'s spec is used (needs MuJoCo)."""
+  neck joints and geometry from it. Without it, the policy shipped for `robot`
+  (`cwi.examples.shipped_policy`), else `robot`'s spec (needs MuJoCo)."""
   robot: str = "oli"
   source: Literal["xr", "keyboard", "gamepad"] = "xr"
   """xr: the WebXR page and headset; keyboard: keys on this terminal; gamepad: a pad on this
@@ -49,8 +50,11 @@ class TeleopOptions:
 
 
 def load_config(options: TeleopOptions) -> TeleopConfig:
-  if options.policy:
-    path = Path(options.policy)
+  from cwi.examples import SHIPPED_POLICIES
+
+  shipped = SHIPPED_POLICIES / options.robot / "policy.json"
+  if options.policy or shipped.is_file():
+    path = Path(options.policy or shipped)
     if path.is_dir():
       path = path / "policy.json"
     if not path.is_file():
