@@ -41,7 +41,11 @@ def test_task_kernels_by_hand() -> None:
   p = torch.zeros(1, 8, 3, 3)
   p_ref = p.clone()
   p_ref[..., 0] = 0.05
-  assert torch.isclose(tri_keypoint_reward(p, p_ref), torch.tensor(math.exp(-24 * 0.0025 / 0.09)))
+  assert torch.isclose(
+    tri_keypoint_reward(p, p_ref, sigma=0.3), torch.tensor(math.exp(-24 * 0.0025 / 0.09))
+  )
+  # The default, 0.3 m x sqrt(24): mjlab's exp(-mean / 0.3^2) over the 24 points.
+  assert torch.isclose(tri_keypoint_reward(p, p_ref), torch.tensor(math.exp(-0.0025 / 0.09)))
 
 
 def test_amp_style_reward_by_hand() -> None:

@@ -70,7 +70,8 @@ def test_oli_pd_gains_follow_the_armature_convention():
   assert hip.armature == pytest.approx(0.000226 * 25.0**2)
   assert hip.stiffness == pytest.approx(0.14125 * omega**2, rel=1e-6)  # 557.6 N m/rad
   assert hip.damping == pytest.approx(2 * 2.0 * 0.14125 * omega, rel=1e-6)
-  assert hip.action_scale == pytest.approx(0.25 * 140.0 / hip.stiffness)
+  # Oli: the full effort limit over Kp (0.251 rad per action unit), not mjlab's G1 quarter.
+  assert hip.action_scale == pytest.approx(1.0 * 140.0 / hip.stiffness)
   assert spec.joint("left_ankle_pitch_joint").effort_limit == 84.0  # two 42 N m linkage motors
   assert spec.joint("waist_yaw_joint").effort_limit == 42.0
   assert pd_gains_from_armature(1.0) == pytest.approx((omega**2, 4 * omega))

@@ -176,17 +176,21 @@ def base_height_term(
   return cwi_rewards.base_height_reward(base_height(env, _robot(env)), goal[:, 3], sigma)
 
 
-def upper_dof_pos_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
+def upper_dof_pos_term(
+  env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg, sigma: float = cwi_rewards.UPPER_DOF_SIGMA_RAD
+) -> torch.Tensor:
   q = _robot(env).data.joint_pos[:, asset_cfg.joint_ids]
-  return cwi_rewards.upper_dof_pos_reward(q, _upper(env).ref["joint_pos"])
+  return cwi_rewards.upper_dof_pos_reward(q, _upper(env).ref["joint_pos"], sigma)
 
 
-def tri_keypoint_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
+def tri_keypoint_term(
+  env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg, sigma: float = cwi_rewards.TRI_KEYPOINT_SIGMA_M
+) -> torch.Tensor:
   term = _upper(env)
   points = upper_keypoints_b(
     _robot(env), _ids(asset_cfg.body_ids, "body_ids"), term.reference.key_keypoint_offsets
   )
-  return cwi_rewards.tri_keypoint_reward(points, term.ref["body_keypoints"])
+  return cwi_rewards.tri_keypoint_reward(points, term.ref["body_keypoints"], sigma)
 
 
 def head_error_sq(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:

@@ -7,6 +7,7 @@ discriminator output (`amp_style_reward`). The per-term weights below are the pa
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -41,9 +42,14 @@ BASE_HEIGHT_SIGMA_M = 1.0
 """sigma_h of the height kernel exp(-(h - h^cmd)^2 / sigma_h^2). The paper writes the kernel without
 a scale, i.e. sigma_h = 1 m, which is almost flat over the command range: 10 cm off still gives
 0.99 (see docs/env.md, "Height reward scale", for the run that chose the default)."""
-TRI_KEYPOINT_SIGMA_M = 0.3
-"""sigma_p (the paper gives no value): over the stacked keypoints of the K_u links (8 links x 3
-points), 5 cm on each gives exp(-0.67) = 0.51."""
+TRI_KEYPOINT_SIGMA_M = 0.3 * math.sqrt(24)
+"""sigma_p (the paper gives none) of exp(-|p~ - p~^ref|^2 / sigma_p^2) over the stacked keypoints
+of the K_u links (8 links x 3 points): 0.3 m x sqrt(24), i.e. mjlab's tracking convention
+exp(-mean squared error / 0.3^2) over the 24 points, in the paper's summed form. 0.3 m on the sum
+(our first choice) is 24 times stricter: on the real CMU library, where the arms start 0.2-0.3 m
+per link from the reference, it gave exp(-6.5) = 0.002, no gradient toward the reference, and with
+the penalties a negative upper-group reward that favours ending episodes (docs/cpu_recipe.md,
+section 2). Now 5 cm on each point gives 0.97, 0.27 m gives 0.46."""
 
 
 def squared_error_kernel(error_sq: torch.Tensor, sigma: float = 1.0) -> torch.Tensor:

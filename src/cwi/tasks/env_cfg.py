@@ -40,7 +40,12 @@ from cwi.env.commands import (
 )
 from cwi.env.grouped import GroupedRewardTermCfg
 from cwi.env.randomization import PRIVILEGED_PHYSICS_TERMS, RandomizationCfg, apply_randomization
-from cwi.env.rewards import BASE_HEIGHT_SIGMA_M, PAPER_REWARD_TERMS
+from cwi.env.rewards import (
+  BASE_HEIGHT_SIGMA_M,
+  PAPER_REWARD_TERMS,
+  TRI_KEYPOINT_SIGMA_M,
+  UPPER_DOF_SIGMA_RAD,
+)
 from cwi.robots import get_robot
 from cwi.robots.spec import UPPER_KEY_ROLES, RobotSpec
 from cwi.tasks.ids import VARIANTS, Variant
@@ -294,13 +299,13 @@ def _rewards(spec: RobotSpec) -> dict[str, RewardTermCfg]:
     "upper_dof_pos": GroupedRewardTermCfg(
       func=mdp.upper_dof_pos_term,
       weight=w["upper_dof_pos"],
-      params={"asset_cfg": _joints(spec, spec.upper_joints)},
+      params={"asset_cfg": _joints(spec, spec.upper_joints), "sigma": UPPER_DOF_SIGMA_RAD},
       group=g["upper_dof_pos"],
     ),
     "tri_keypoint_pos": GroupedRewardTermCfg(
       func=mdp.tri_keypoint_term,
       weight=w["tri_keypoint_pos"],
-      params={"asset_cfg": _key_bodies(spec)},
+      params={"asset_cfg": _key_bodies(spec), "sigma": TRI_KEYPOINT_SIGMA_M},
       group=g["tri_keypoint_pos"],
     ),
     "action_rate_upper": GroupedRewardTermCfg(

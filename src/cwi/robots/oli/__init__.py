@@ -12,7 +12,6 @@ from mjlab.utils.spec_config import CollisionCfg
 
 from cwi.robots.builtin import BUILTIN_DESCRIPTIONS
 from cwi.robots.spec import (
-  ACTION_SCALE_EFFORT_FRACTION,
   HAND_KEYPOINT_OFFSETS,
   LEG_PARTS,
   SHOULDER_ELBOW_PARTS,
@@ -110,6 +109,15 @@ def _actuators() -> tuple[BuiltinPositionActuatorCfg, ...]:
   return tuple(actuators)
 
 
+OLI_ACTION_SCALE_EFFORT_FRACTION = 1.0
+"""Oli's action scale: this fraction of effort limit / stiffness (mjlab's G1 rule uses 0.25). With
+Oli's stiff, armature-based gains 0.25 gives 0.063 rad per action unit at the hips (G1: 0.35-0.55),
+so PPO's KL budget moves the mean about 1.6 mrad per iteration and the exploration noise is a few
+centiradians; 1.0 (0.25 rad at the hips, still below G1's) keeps the action-unit penalties as they
+are (measured in docs/cpu_recipe.md section 2). It is part of the exported policy (policy.json's
+action_scale): checkpoints trained with another scale do not match it."""
+
+
 def make_oli_spec() -> RobotSpec:
   actuators = _actuators()
   action_scale: dict[str, float] = {}
@@ -117,7 +125,7 @@ def make_oli_spec() -> RobotSpec:
     if a.effort_limit is None:  # _actuators gives every group its motor's effort.
       raise ValueError(f"Oli actuator {a.target_names_expr}: no effort limit for the action scale")
     for p in a.target_names_expr:
-      action_scale[p] = ACTION_SCALE_EFFORT_FRACTION * a.effort_limit / a.stiffness
+      action_scale[p] = OLI_ACTION_SCALE_EFFORT_FRACTION * a.effort_limit / a.stiffness
   return RobotSpec(
     name="oli",
     description=BUILTIN_DESCRIPTIONS["oli"],
