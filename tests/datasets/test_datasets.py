@@ -18,7 +18,6 @@ from scipy.spatial.transform import Rotation
 from cwi.cli import main
 from cwi.datasets import (
   ClipError,
-  LoadedClip,
   build_dataset,
   find_clips,
   load_clip,
@@ -45,7 +44,7 @@ from cwi.datasets.upper import (
 from cwi.features import LOWER_STATE_FEATURES, RESET_FEATURES
 from cwi.geometry import rot6d, rot_z, wxyz_to_matrix
 from cwi.motion import synthetic
-from cwi.retarget.clip import load_clip_arrays
+from cwi.retarget.clip import RobotClip, load_clip_arrays
 from cwi.retarget.pipeline import RetargetPipeline
 from cwi.robots import get_robot
 
@@ -95,7 +94,7 @@ def built(corpus):
   return out, result
 
 
-def _clip(corpus, name: str) -> LoadedClip:
+def _clip(corpus, name: str) -> RobotClip:
   layout = UpperLayout.from_spec(SPEC)
   return load_clip(
     next(c for c in find_clips(corpus["clips"]) if c.name == name),
@@ -117,6 +116,40 @@ def test_bad_clip_files_are_skipped_and_named(built, corpus) -> None:
   library = UpperBodyLibrary(out / "upper", split="all")
   assert library.num_clips == 4
   assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no temp folders left
+
+
+def test_one_clip_type_built_and_loaded(corpus, tmp_path) -> None:
+  """The retargeter's RobotClip and the loaded one are one type: loaded, it holds the file's arrays
+  (float64, the stored velocities, name and path); saved again, it writes the same file."""
+  path = corpus["clips"] / "walk_turn.npz"
+  built = RetargetPipeline("oli").retarget(synthetic.walk(2.0, 0.6, 0.4, None, 2))
+  loaded = RobotClip.load(path)
+  assert loaded.name == "walk_turn" and loaded.path == path
+  assert loaded.joint_pos.dtype == np.float64 and loaded.body_rot_w.shape[-2:] == (3, 3)
+  assert loaded.stored_joint_vel is not None and built.stored_joint_vel is None
+  with np.load(path) as data:
+    stored = {k: data[k] for k in data.files}
+  for key in ("joint_vel", "body_lin_vel_w", "body_ang_vel_w"):
+    np.testing.assert_array_equal(getattr(loaded, key), stored[key].astype(np.float64))
+    np.testing.assert_allclose(getattr(built, key), stored[key], atol=1e-4, err_msg=key)
+  again = RobotClip.load(loaded.save(tmp_path / "again.npz")).arrays()
+  for key, array in loaded.arrays().items():
+    if key == "body_quat_w":  # matrix -> wxyz again: float32 rounding
+      np.testing.assert_allclose(again[key], array, atol=1e-6)
+    else:
+      np.testing.assert_array_equal(again[key], array, err_msg=key)
+  from_datasets = _clip(corpus, "walk_turn")
+  assert type(from_datasets) is RobotClip and from_datasets.name == "walk_turn"
+  assert from_datasets.quality == loaded.quality and from_datasets.meta == loaded.meta
+
+
+def test_a_clip_file_without_our_keys_is_a_clip_error(corpus, tmp_path) -> None:
+  with np.load(corpus["clips"] / "walk_turn.npz") as data:
+    arrays = {k: data[k] for k in data.files if k != "contact"}
+  np.savez(tmp_path / "no_contact.npz", **arrays)
+  clip = next(c for c in find_clips(tmp_path) if c.name == "no_contact")
+  with pytest.raises(ClipError, match=r"no_contact\.npz: contact: missing"):
+    load_clip(clip, "oli", (), ())
 
 
 def _mujoco_pose(model: mujoco.MjModel, arrays: dict, t: int) -> mujoco.MjData:
@@ -261,14 +294,14 @@ def test_memmap_loader_round_trip(built, corpus) -> None:
   assert batch["base_state"].dtype == np.float32 and batch["base_state"].shape == (3, 4)
 
 
-def _rotate_about_z(clip: LoadedClip, yaw: float, shift: np.ndarray) -> LoadedClip:
+def _rotate_about_z(clip: RobotClip, yaw: float, shift: np.ndarray) -> RobotClip:
   rot = rot_z(np.array(yaw))
   return replace(
     clip,
-    body_pos=clip.body_pos @ rot.T + shift,
-    body_rot=rot @ clip.body_rot,
-    body_lin_vel=clip.body_lin_vel @ rot.T,
-    body_ang_vel=clip.body_ang_vel @ rot.T,
+    body_pos_w=clip.body_pos_w @ rot.T + shift,
+    body_rot_w=rot @ clip.body_rot_w,
+    stored_body_lin_vel_w=clip.body_lin_vel_w @ rot.T,
+    stored_body_ang_vel_w=clip.body_ang_vel_w @ rot.T,
   )
 
 
@@ -304,7 +337,7 @@ def test_lower_library_contents(built) -> None:
 # M_l format version 2: reset-only base features
 
 
-def _tilted_base(clip: LoadedClip) -> tuple[LoadedClip, dict[str, np.ndarray]]:
+def _tilted_base(clip: RobotClip) -> tuple[RobotClip, dict[str, np.ndarray]]:
   """The clip with its base given a known motion (turning, rolling, pitching, bobbing), and the
   reset features computed by hand for it."""
   b = clip.body_index(SPEC.base_body)
@@ -314,12 +347,17 @@ def _tilted_base(clip: LoadedClip) -> tuple[LoadedClip, dict[str, np.ndarray]]:
   ang_vel = np.broadcast_to([0.4, 0.1, 0.7], (len(t), 3))
   lin_vel_z = 0.25 * np.sin(3 * t)
   body_rot, body_ang_vel, body_lin_vel = (
-    clip.body_rot.copy(),
-    clip.body_ang_vel.copy(),
-    clip.body_lin_vel.copy(),
+    clip.body_rot_w.copy(),
+    clip.body_ang_vel_w.copy(),
+    clip.body_lin_vel_w.copy(),
   )
   body_rot[:, b], body_ang_vel[:, b], body_lin_vel[:, b, 2] = rot, ang_vel, lin_vel_z
-  tilted = replace(clip, body_rot=body_rot, body_ang_vel=body_ang_vel, body_lin_vel=body_lin_vel)
+  tilted = replace(
+    clip,
+    body_rot_w=body_rot,
+    stored_body_ang_vel_w=body_ang_vel,
+    stored_body_lin_vel_w=body_lin_vel,
+  )
   # Rz(yaw)^T Rz(yaw) Ry(pitch) Rx(roll) = Ry(pitch) Rx(roll): its first and second columns.
   cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
   zero = np.zeros_like(t)

@@ -61,7 +61,6 @@ from cwi.datasets.clips import (
   MANIFEST_FILE,
   ClipError,
   ClipFile,
-  LoadedClip,
   base_motion,
   find_clips,
   load_clip,
@@ -69,6 +68,7 @@ from cwi.datasets.clips import (
 from cwi.datasets.library import FeatureWriter, Library, StackedClipsView, atomic_folder
 from cwi.features import LOWER_STATE_FEATURES, RESET_FEATURES
 from cwi.files import write_file_atomic
+from cwi.retarget.clip import RobotClip
 
 if TYPE_CHECKING:
   from cwi.robots.spec import RobotSpec
@@ -256,7 +256,7 @@ class LowerLayout:
     }
 
 
-def lower_features(clip: LoadedClip, layout: LowerLayout) -> dict[str, np.ndarray]:
+def lower_features(clip: RobotClip, layout: LowerLayout) -> dict[str, np.ndarray]:
   """m_l of every frame of a clip, float64, heading frame: `cwi.features.lower_body_state`, the
   same function the environment applies to the policy's rollouts, plus the reset-only
   `cwi.features.base_reset_state`."""
@@ -271,17 +271,17 @@ def lower_features(clip: LoadedClip, layout: LowerLayout) -> dict[str, np.ndarra
   keys = [clip.body_index(n) for n in layout.key_bodies]
   cols = clip.joint_columns(layout.joints)
   state = lower_body_state(
-    t(clip.body_pos[:, b]),
-    t(clip.body_rot[:, b]),
-    t(clip.body_lin_vel[:, b]),
-    t(clip.body_ang_vel[:, b]),
+    t(clip.body_pos_w[:, b]),
+    t(clip.body_rot_w[:, b]),
+    t(clip.body_lin_vel_w[:, b]),
+    t(clip.body_ang_vel_w[:, b]),
     t(clip.joint_pos[:, cols]),
     t(clip.joint_vel[:, cols]),
-    t(clip.body_pos[:, keys]),
-    t(clip.body_rot[:, keys]),
+    t(clip.body_pos_w[:, keys]),
+    t(clip.body_rot_w[:, keys]),
   )
   reset = base_reset_state(
-    t(clip.body_rot[:, b]), t(clip.body_ang_vel[:, b]), t(clip.body_lin_vel[:, b])
+    t(clip.body_rot_w[:, b]), t(clip.body_ang_vel_w[:, b]), t(clip.body_lin_vel_w[:, b])
   )
   return {name: value.numpy() for name, value in {**state, **reset}.items()}
 
@@ -289,7 +289,7 @@ def lower_features(clip: LoadedClip, layout: LowerLayout) -> dict[str, np.ndarra
 @dataclass(frozen=True)
 class LowerPlanItem:
   entry: ManifestEntry
-  clip: LoadedClip
+  clip: RobotClip
   start: int
   stop: int
 
@@ -576,7 +576,7 @@ def _scores(kind: Kind, s: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarra
 
 
 def best_window(
-  clip: LoadedClip, base_body: str, kind: Kind, window_s: float, hop_s: float
+  clip: RobotClip, base_body: str, kind: Kind, window_s: float, hop_s: float
 ) -> Candidate:
   """The clip's best window of `window_s` seconds (the whole clip if shorter), on a `hop_s` grid."""
   motion = base_motion(clip, base_body)

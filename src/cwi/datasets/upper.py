@@ -54,12 +54,12 @@ from cwi.datasets.clips import (
   MANIFEST_FILE,
   ClipError,
   ClipFile,
-  LoadedClip,
   base_motion,
   load_clip,
 )
 from cwi.datasets.library import FeatureWriter, Library, StackedClipsView, atomic_folder
 from cwi.geometry import in_frame, rot6d, wxyz_to_matrix
+from cwi.retarget.clip import RobotClip
 
 if TYPE_CHECKING:
   from cwi.robots.spec import RobotSpec
@@ -175,18 +175,18 @@ def upper_bytes_per_frame(robot: str | RobotSpec) -> int:
   return UpperLayout.from_spec(_spec(robot)).bytes_per_frame()
 
 
-def upper_features(clip: LoadedClip, layout: UpperLayout) -> dict[str, np.ndarray]:
+def upper_features(clip: RobotClip, layout: UpperLayout) -> dict[str, np.ndarray]:
   """m_u of every frame of a clip, float64, base frame (see the module docstring)."""
   b = clip.body_index(layout.base_body)
-  base_rot, base_pos = clip.body_rot[:, b], clip.body_pos[:, b]
+  base_rot, base_pos = clip.body_rot_w[:, b], clip.body_pos_w[:, b]
   keys = [clip.body_index(n) for n in layout.key_bodies]
-  pos = in_frame(base_rot, base_pos, clip.body_pos[:, keys])
-  rot = np.einsum("tba,tkbc->tkac", base_rot, clip.body_rot[:, keys])
+  pos = in_frame(base_rot, base_pos, clip.body_pos_w[:, keys])
+  rot = np.einsum("tba,tkbc->tkac", base_rot, clip.body_rot_w[:, keys])
   keypoints = pos[:, :, None, :] + np.einsum("tkab,pb->tkpa", rot, layout.key_offsets)
   hands = [clip.body_index(n) for n in layout.hand_bodies]
-  hand_body_rot = clip.body_rot[:, hands]
+  hand_body_rot = clip.body_rot_w[:, hands]
   site_rot_w = hand_body_rot @ layout.site_rot
-  site_pos_w = clip.body_pos[:, hands] + np.einsum("thab,hb->tha", hand_body_rot, layout.site_pos)
+  site_pos_w = clip.body_pos_w[:, hands] + np.einsum("thab,hb->tha", hand_body_rot, layout.site_pos)
   hand_points_w = site_pos_w[:, :, None, :] + np.einsum(
     "thab,hpb->thpa", site_rot_w, layout.hand_offsets
   )

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
-from mjlab.utils.lab_api.math import quat_from_matrix
+from mjlab.utils.lab_api.math import matrix_from_euler, quat_from_matrix
 
 from cwi.datasets.lower import AMP_WINDOW, KINDS, UPRIGHT_ROT6D, LowerBodyLibrary
 from cwi.env.reference import rot6d_to_matrix_torch
@@ -179,7 +179,8 @@ class DataResetWriter:
   def _write_root(self, env_ids: torch.Tensor, s: dict[str, torch.Tensor]) -> None:
     cfg, n = self.cfg, len(env_ids)
     yaw = _uniform(n, *cfg.yaw_range, device=self.device)
-    yaw_rot = _rot_z(yaw)
+    zero = torch.zeros_like(yaw)
+    yaw_rot = matrix_from_euler(torch.stack([zero, zero, yaw], -1), "XYZ")  # Rz(yaw), exactly
     base_rot = yaw_rot @ rot6d_to_matrix_torch(s["base_rot6d"])
     lin_vel = s["base_lin_vel"] + _uniform((n, 3), -1.0, 1.0, self.device) * cfg.base_lin_vel_noise
     ang_vel = s["base_ang_vel"] + _uniform((n, 3), -1.0, 1.0, self.device) * cfg.base_ang_vel_noise
@@ -225,10 +226,3 @@ def _uniform(
 ) -> torch.Tensor:
   shape = (shape,) if isinstance(shape, int) else tuple(shape)
   return low + torch.rand(shape, device=device) * (high - low)
-
-
-def _rot_z(yaw: torch.Tensor) -> torch.Tensor:
-  c, s = torch.cos(yaw), torch.sin(yaw)
-  zero, one = torch.zeros_like(yaw), torch.ones_like(yaw)
-  rows = [torch.stack([c, -s, zero], -1), torch.stack([s, c, zero], -1)]
-  return torch.stack([*rows, torch.stack([zero, zero, one], -1)], -2)

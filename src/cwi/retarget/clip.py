@@ -1,4 +1,6 @@
-"""`RobotClip`: one retargeted clip, saved as an npz that mjlab's tracking task can load as it is.
+"""`RobotClip`: one robot clip, the one type for it: built by the retargeter (velocities computed
+from the positions) or loaded from its file (`RobotClip.load`: float64, the stored velocities, its
+name and path), saved as an npz that mjlab's tracking task can load as it is.
 
 Keys mjlab's `MotionLoader` reads: `fps`, `joint_pos`, `joint_vel` (T, nq; model joint order),
 `body_pos_w`, `body_quat_w` (wxyz), `body_lin_vel_w`, `body_ang_vel_w` (T, B, .; every body but the
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import io
 import json
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,7 +22,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cwi.files import write_file_atomic
-from cwi.geometry import matrix_to_wxyz
+from cwi.geometry import matrix_to_wxyz, wxyz_to_matrix
 from cwi.motion.human import MotionFormatError
 
 CLIP_FORMAT_VERSION = 1
@@ -34,13 +37,27 @@ MJLAB_KEYS = (
 )
 
 
+def is_synthetic(meta: Mapping[str, Any]) -> bool:
+  """True for clips made by cwi.motion.synthetic: meta 'format' (or the source's) is 'synthetic'."""
+  source = meta.get("source")
+  nested = source.get("format") if isinstance(source, Mapping) else None
+  return meta.get("format") == "synthetic" or nested == "synthetic"
+
+
 @dataclass(frozen=True)
 class RobotClip:
+  """One robot clip. Built by the retargeter, its velocities are computed from the positions;
+  loaded (`load`, `from_arrays`), it holds the file's arrays in float64 with the stored velocities
+  (`stored_*`), its name and path. `joint_vel`, `body_lin_vel_w` and `body_ang_vel_w` give either.
+  """
+
   fps: float
   joint_names: tuple[str, ...]
   body_names: tuple[str, ...]
   joint_pos: np.ndarray
+  """(T, nq) model joint order."""
   body_pos_w: np.ndarray
+  """(T, B, 3) world positions."""
   body_rot_w: np.ndarray
   """(T, B, 3, 3) body rotation matrices (saved as wxyz quaternions)."""
   contact: np.ndarray
@@ -48,19 +65,47 @@ class RobotClip:
   target_points: np.ndarray
   meta: dict[str, Any]
   quality: dict[str, float]
+  stored_joint_vel: np.ndarray | None = None
+  """The velocities the clip's file holds (a loaded clip); None: computed from the positions."""
+  stored_body_lin_vel_w: np.ndarray | None = None
+  stored_body_ang_vel_w: np.ndarray | None = None
+  name: str = ""
+  """A loaded clip's name (for the datasets: its path under the clips folder, without `.npz`)."""
+  path: Path | None = None
+  """The file a loaded clip was read from."""
 
   @property
   def num_frames(self) -> int:
     return self.joint_pos.shape[0]
 
+  @property
+  def synthetic(self) -> bool:
+    return is_synthetic(self.meta)
+
+  def joint_columns(self, names: Sequence[str]) -> np.ndarray:
+    index = {n: i for i, n in enumerate(self.joint_names)}
+    return np.array([index[n] for n in names], dtype=np.int64)
+
+  def body_index(self, name: str) -> int:
+    return self.body_names.index(name)
+
+  @property
   def joint_vel(self) -> np.ndarray:
+    if self.stored_joint_vel is not None:
+      return self.stored_joint_vel
     return np.gradient(self.joint_pos, 1.0 / self.fps, axis=0)
 
+  @property
   def body_lin_vel_w(self) -> np.ndarray:
+    if self.stored_body_lin_vel_w is not None:
+      return self.stored_body_lin_vel_w
     return np.gradient(self.body_pos_w, 1.0 / self.fps, axis=0)
 
+  @property
   def body_ang_vel_w(self) -> np.ndarray:
-    """World-frame angular velocity by central differences of the rotations."""
+    """World-frame angular velocity (stored, or by central differences of the rotations)."""
+    if self.stored_body_ang_vel_w is not None:
+      return self.stored_body_ang_vel_w
     rot = self.body_rot_w
     ahead = np.concatenate([rot[1:], rot[-1:]])
     behind = np.concatenate([rot[:1], rot[:-1]])
@@ -70,16 +115,63 @@ class RobotClip:
     vec = Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_rotvec().reshape(*rel.shape[:-2], 3)
     return vec * self.fps / steps[:, None, None]
 
+  @staticmethod
+  def load(path: str | Path, name: str | None = None) -> RobotClip:
+    """Read and check a clip file (`load_clip_arrays`); `name` defaults to the file's stem.
+
+    Raises MotionFormatError naming the file and the key."""
+    path = Path(path)
+    return RobotClip.from_arrays(load_clip_arrays(path), path.stem if name is None else name, path)
+
+  @staticmethod
+  def from_arrays(arrays: Mapping[str, Any], name: str, path: str | Path) -> RobotClip:
+    """From what `load_clip_arrays` returns (meta parsed), in float64, with the stored velocities.
+
+    Raises MotionFormatError for a missing or misshapen `contact`, `key_point_names` or
+    `target_points`, and for `meta` / `quality` that are not JSON objects."""
+    path = Path(path)
+    for key in ("contact", "key_point_names", "target_points"):
+      if key not in arrays:
+        raise MotionFormatError(f"{path}: {key}: missing; not a cwi RobotClip")
+    for key in ("meta", "quality"):
+      if not isinstance(arrays[key], Mapping):
+        raise MotionFormatError(f"{path}: {key}: not a JSON object")
+    t = arrays["joint_pos"].shape[0]
+    key_point_names = tuple(str(n) for n in arrays["key_point_names"])
+    shapes = {"contact": (t, 2), "target_points": (t, len(key_point_names), 3)}
+    for key, shape in shapes.items():
+      if arrays[key].shape != shape:
+        raise MotionFormatError(f"{path}: {key}: shape {arrays[key].shape}, expected {shape}")
+    f64 = np.float64
+    return RobotClip(
+      fps=float(arrays["fps"]),
+      joint_names=tuple(str(n) for n in arrays["joint_names"]),
+      body_names=tuple(str(n) for n in arrays["body_names"]),
+      joint_pos=np.asarray(arrays["joint_pos"], dtype=f64),
+      body_pos_w=np.asarray(arrays["body_pos_w"], dtype=f64),
+      body_rot_w=wxyz_to_matrix(np.asarray(arrays["body_quat_w"], dtype=f64)),
+      contact=np.asarray(arrays["contact"], dtype=bool),
+      key_point_names=key_point_names,
+      target_points=np.asarray(arrays["target_points"], dtype=f64),
+      meta=dict(arrays["meta"]),
+      quality=dict(arrays["quality"]),
+      stored_joint_vel=np.asarray(arrays["joint_vel"], dtype=f64),
+      stored_body_lin_vel_w=np.asarray(arrays["body_lin_vel_w"], dtype=f64),
+      stored_body_ang_vel_w=np.asarray(arrays["body_ang_vel_w"], dtype=f64),
+      name=name,
+      path=path,
+    )
+
   def arrays(self) -> dict[str, np.ndarray]:
     f32 = np.float32
     return {
       "fps": np.array(self.fps, dtype=f32),
       "joint_pos": self.joint_pos.astype(f32),
-      "joint_vel": self.joint_vel().astype(f32),
+      "joint_vel": self.joint_vel.astype(f32),
       "body_pos_w": self.body_pos_w.astype(f32),
       "body_quat_w": matrix_to_wxyz(self.body_rot_w).astype(f32),
-      "body_lin_vel_w": self.body_lin_vel_w().astype(f32),
-      "body_ang_vel_w": self.body_ang_vel_w().astype(f32),
+      "body_lin_vel_w": self.body_lin_vel_w.astype(f32),
+      "body_ang_vel_w": self.body_ang_vel_w.astype(f32),
       "joint_names": np.array(self.joint_names),
       "body_names": np.array(self.body_names),
       "contact": self.contact.astype(bool),
