@@ -159,7 +159,8 @@ def test_no_new_import_cycles() -> None:
 
 def test_deploy_runtime_imports_no_training_code() -> None:
   graph = import_graph()
-  allowed = {"deploy", "files", "geometry"}
+  # examples: where the shipped data lies (the default policy of sim2sim / teleop); stdlib only.
+  allowed = {"deploy", "examples", "files", "geometry"}
   for name in DEPLOY_WITHOUT_TRAINING:
     module = f"cwi.deploy.{name}"
     assert {_package(t) for t in graph[module]} <= allowed, (module, graph[module])
