@@ -266,7 +266,7 @@ def train_module() -> Any:
 
 
 def set_oli_effort_fraction(fraction: float) -> None:
-  """Oli's action scale = `fraction` x effort limit / stiffness (default 0.25, mjlab's G1 rule),
+  """Oli's action scale = `fraction` x effort limit / stiffness (default 1.0; G1's rule: 0.25),
   set before the robot spec is first built (it is cached), so the env, the reset writer and an
   export in this process all see the same scale."""
   import cwi.robots as robots
@@ -274,7 +274,7 @@ def set_oli_effort_fraction(fraction: float) -> None:
 
   if robots.get_robot.cache_info().currsize:  # type: ignore[attr-defined]
     raise RuntimeError("the robot spec was built before the action scale could be set")
-  oli.ACTION_SCALE_EFFORT_FRACTION = fraction  # type: ignore[attr-defined]
+  oli.OLI_ACTION_SCALE_EFFORT_FRACTION = fraction
 
 
 def run_cwi(args: argparse.Namespace, rest: list[str]) -> None:
@@ -354,7 +354,7 @@ def main() -> None:
     "--oli-effort-fraction",
     type=float,
     default=None,
-    help="cwi: Oli's action scale as this fraction of effort limit / stiffness (default 0.25)",
+    help="cwi: Oli's action scale as this fraction of effort limit / stiffness (default 1.0)",
   )
   p.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
   args = p.parse_args(argv)
