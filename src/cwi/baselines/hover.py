@@ -43,7 +43,7 @@ variant), so HOVER* is scored on the inputs every other student gets.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING
 
 import torch
 from mjlab.managers.observation_manager import ObservationTermCfg
@@ -57,6 +57,9 @@ from cwi.env.commands import (
   LocomotionCommandCfg,
   UpperReferenceCommand,
   UpperReferenceCommandCfg,
+  command_cfg,
+  command_tensor,
+  command_term,
 )
 from cwi.env.grouped import GroupedRewardTermCfg
 from cwi.env.masks import MASK_COMMAND, CommandMask, CommandMaskCfg
@@ -80,33 +83,13 @@ MASKED_COMMAND_TERM = "masked_command"
 MASK_TERM = "command_mask"
 
 
-_Term = TypeVar("_Term")
-
-
-def _term(env: ManagerBasedRlEnv, name: str, kind: type[_Term]) -> _Term:
-  """The env's command term `name`, checked to be the CWI term HOVER*'s terms read."""
-  term = env.command_manager.get_term(name)
-  if not isinstance(term, kind):
-    raise TypeError(
-      f"HOVER* needs commands[{name!r}] to be a {kind.__name__}, got {type(term).__name__}"
-    )
-  return term
-
-
-def _command(env: ManagerBasedRlEnv, name: str) -> torch.Tensor:
-  value = env.command_manager.get_command(name)
-  if value is None:
-    raise TypeError(f"HOVER* needs the command {name!r}; the env has no command manager")
-  return value
-
-
 def _upper(env: ManagerBasedRlEnv) -> UpperReferenceCommand:
-  return _term(env, UPPER_COMMAND, UpperReferenceCommand)
+  return command_term(env, UPPER_COMMAND, UpperReferenceCommand)
 
 
 def _follows(env: ManagerBasedRlEnv) -> torch.Tensor:
   """(N,) float: 1 where the episode tracks its clip's lower body, 0 for a box goal."""
-  return _term(env, LOCO_COMMAND, LocomotionCommand).follows_reference.float()
+  return command_term(env, LOCO_COMMAND, LocomotionCommand).follows_reference.float()
 
 
 # Observation and reward terms.
@@ -126,12 +109,12 @@ def reference_goal(env: ManagerBasedRlEnv) -> torch.Tensor:
 def masked_command(env: ManagerBasedRlEnv) -> torch.Tensor:
   """(N, 18 + 17 + 4 + 12 on Oli) HOVER's command vector times the episode's masks."""
   upper = _upper(env)
-  mask = _term(env, MASK_COMMAND, CommandMask)
+  mask = command_term(env, MASK_COMMAND, CommandMask)
   full = torch.cat(
     [
       upper.hand_keypoints,
       upper.joint_pos,
-      _command(env, LOCO_COMMAND),
+      command_tensor(env, LOCO_COMMAND),
       upper.ref["lower_joint_pos"],
     ],
     dim=-1,
@@ -141,7 +124,7 @@ def masked_command(env: ManagerBasedRlEnv) -> torch.Tensor:
 
 def command_mask(env: ManagerBasedRlEnv) -> torch.Tensor:
   """(N, M) the mask bits themselves (which commands are real and which are zeroed)."""
-  return _command(env, MASK_COMMAND)
+  return command_tensor(env, MASK_COMMAND)
 
 
 def lower_dof_pos_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> torch.Tensor:
@@ -153,25 +136,15 @@ def lower_dof_pos_term(env: ManagerBasedRlEnv, asset_cfg: SceneEntityCfg) -> tor
 # The method's hooks.
 
 
-def _cfg(env_cfg: ManagerBasedRlEnvCfg, name: str, kind: type[_Term]) -> _Term:
-  """The task's command cfg `name`, checked to be the CWI cfg HOVER* changes."""
-  cfg = env_cfg.commands[name]
-  if not isinstance(cfg, kind):
-    raise TypeError(
-      f"HOVER* needs commands[{name!r}] to be a {kind.__name__}, got {type(cfg).__name__}"
-    )
-  return cfg
-
-
 def configure_env(env_cfg: ManagerBasedRlEnvCfg, stage: str, training: bool) -> None:
   """HOVER*'s changes to a CWI task cfg, in place (see the module docstring)."""
   if stage not in ("teacher", "student"):
     raise ValueError(f"HOVER* stage must be 'teacher' or 'student', got {stage!r}")
-  upper = _cfg(env_cfg, UPPER_COMMAND, UpperReferenceCommandCfg)
+  upper = command_cfg(env_cfg.commands, UPPER_COMMAND, UpperReferenceCommandCfg)
   spec = get_robot(upper.robot)
   upper.full_body = True
   if training:
-    loco = _cfg(env_cfg, LOCO_COMMAND, LocomotionCommandCfg)
+    loco = command_cfg(env_cfg.commands, LOCO_COMMAND, LocomotionCommandCfg)
     loco.source, loco.reference_share = "mixed", REFERENCE_SHARE
   for name in ("teacher", "critic"):
     terms = env_cfg.observations[name].terms
