@@ -128,15 +128,6 @@ def run_demo(options: DemoOptions, log: Callable[[str], None] = print) -> dict:
   return report
 
 
-SHIPPED_SUMMARY_KEYS = (
-  ("fall_count", "falls", "", "{}"),
-  ("lin_vel_error_mean", "velocity error", "m/s", "{:.3f}"),
-  ("yaw_rate_error_mean", "yaw-rate error", "rad/s", "{:.3f}"),
-  ("height_error_mean", "height error", "m", "{:.3f}"),
-)
-"""(sim2sim summary key, label, unit, format) of the shipped policy's figures in the report."""
-
-
 def run_shipped_policy(options: DemoOptions, out: Path, log: Callable[[str], None]) -> dict | None:
   """The shipped student through the mixed script in sim2sim: its summary (plus the export), or
   None (said in the log) where no policy is shipped for the robot."""
@@ -179,12 +170,11 @@ def run_shipped_policy(options: DemoOptions, out: Path, log: Callable[[str], Non
 
 
 def _shipped_line(summary: dict) -> str:
-  parts = [
-    f"{label} {fmt.format(summary[key])}{' ' + unit if unit else ''}"
-    for key, label, unit, fmt in SHIPPED_SUMMARY_KEYS
-    if summary.get(key) is not None
-  ]
-  return "shipped policy over 60 s: " + ", ".join(parts)
+  from cwi.metric_catalogue import format_metrics
+
+  return f"shipped policy over 60 s: falls {summary['fall_count']}, " + format_metrics(
+    summary["metrics"]
+  )
 
 
 def format_report(report: dict) -> str:

@@ -373,6 +373,12 @@ def test_headless_run_writes_its_log(student_export, tmp_path) -> None:
   assert log["format"] == "cwi.sim2sim_log" and log["summary"] == json.loads(json.dumps(summary))
   assert summary["policy_steps"] == 100 and summary["duration_s"] == pytest.approx(2.0)
   assert summary["real_time_factor"] > 0 and np.isfinite(summary["lin_vel_error_mean"])
+  # The catalogue's names and units (cwi.metric_catalogue), as cwi eval reports them.
+  assert summary["metrics"] == {
+    "v_err": summary["lin_vel_error_mean"],
+    "omega_err": summary["yaw_rate_error_mean"],
+    "h_err_mm": pytest.approx(1000 * summary["height_error_mean"]),
+  }
   steps = log["steps"]
   assert steps[-1]["command"][0] == pytest.approx(0.3) and steps[25]["command"][0] == pytest.approx(
     0.15
@@ -696,7 +702,7 @@ def test_demo_drives_the_shipped_policy_through_the_mixed_script(as_shipped, tmp
   assert any(line.strip().startswith("shipped policy over 60 s: falls") for line in lines)
   report = {"robot": "oli", "seconds": 1.0, "teacher_checkpoint": "t", "student_checkpoint": "s"}
   text = format_report({**report, "shipped_policy": summary, "evaluation": _EMPTY_EVAL})
-  assert "velocity error" in text and "height error" in text
+  assert "falls" in text and "v_err" in text and "h_err" in text and " mm" in text
   skipped: list[str] = []
   assert run_shipped_policy(DemoOptions(robot="g1"), tmp_path, skipped.append) is None
   assert "skipped" in skipped[0] and "'g1'" in skipped[0]

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from cwi.evaluation import metrics
+from cwi.metric_catalogue import CATALOGUE
 
 
 def naive_dtw_distance(a: np.ndarray, b: np.ndarray, psi: int = 0) -> float:
@@ -453,11 +454,11 @@ def test_the_catalogue_names_every_summary_metric_once() -> None:
   rng = np.random.default_rng(3)
   record = _rollout_record(rng)
   summary = metrics.summarize(**record, dt=0.02)
-  assert set(summary) <= set(metrics.CATALOGUE)
-  assert [n for n, m in metrics.CATALOGUE.items() if m.higher_is_better] == ["SR"]
-  assert {n for n, m in metrics.CATALOGUE.items() if m.locomotion} == {
+  assert set(summary) <= set(CATALOGUE)
+  assert [n for n, m in CATALOGUE.items() if m.higher_is_better] == ["SR"]
+  assert {n for n, m in CATALOGUE.items() if m.locomotion} == {
     "v_err",
     "omega_err",
     "h_err_mm",
   }
-  assert all(info.name == name and info.unit for name, info in metrics.CATALOGUE.items())
+  assert all(info.name == name and info.unit for name, info in CATALOGUE.items())

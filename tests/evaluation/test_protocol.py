@@ -12,8 +12,8 @@ import torch
 
 from cwi.cli import main
 from cwi.env.mdp import hand_frames_from_keypoints, kabsch_rotation
-from cwi.evaluation.metrics import CATALOGUE
 from cwi.evaluation.protocol import EvalOptions, EvalProtocol, run_eval
+from cwi.metric_catalogue import CATALOGUE
 
 
 def test_hand_frames_are_recovered_from_their_keypoints() -> None:

@@ -491,6 +491,8 @@ def _summary(records: Sequence[dict], falls: list, sim_time: float, wall: float,
     "lin_vel_error_mean": lin,
     "yaw_rate_error_mean": yaw,
     "height_error_mean": h_err,
+    # The same means under the catalogue's names and units (`cwi eval` scores them so too).
+    "metrics": {"v_err": lin, "omega_err": yaw, "h_err_mm": 1000.0 * h_err},
   }
 
 

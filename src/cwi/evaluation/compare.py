@@ -33,13 +33,13 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from cwi import runs
-from cwi.evaluation.metrics import CATALOGUE
 from cwi.evaluation.protocol import (
   STATISTICS_KEYS,
   EvalOptions,
   EvalProtocol,
   format_interval,
 )
+from cwi.metric_catalogue import CATALOGUE
 
 COMPARISON_METRICS = ("SR", "p_err_mm", "R_err_rad", "v_err", "omega_err", "h_err_mm")
 """The radar chart's axes: the comparison study's metrics (all upper key bodies)."""
@@ -104,13 +104,13 @@ class MethodResult:
 
 
 def higher_is_better(metric: str) -> bool:
-  """SR; every other metric is an error (lower is better). From `metrics.CATALOGUE`."""
+  """SR; every other metric is an error (lower is better). From `cwi.metric_catalogue.CATALOGUE`."""
   info = CATALOGUE.get(metric)
   return info is not None and info.higher_is_better
 
 
 def label(metric: str) -> str:
-  """A column / axis label with the unit, e.g. `h_err (mm)` (`metrics.CATALOGUE`)."""
+  """A column / axis label with the unit, e.g. `h_err (mm)` (`cwi.metric_catalogue.CATALOGUE`)."""
   info = CATALOGUE.get(metric)
   return f"{info.label} ({info.unit})" if info else metric
 

@@ -5,8 +5,9 @@ numpy); every metric returns a Python float. `alive` (T, E) bool marks the steps
 episode is running; only those steps are scored. A metric with nothing to score returns NaN, and
 non-finite values of its per-step quantity are ignored (so one NaN sample does not void a run).
 
-Summary keys (`summarize`): the `CATALOGUE` below (name, unit, label, direction, kind), the one
-place that protocol (`cwi eval`'s table) and compare (`cwi compare`'s tables and chart) read.
+Summary keys (`summarize`): `cwi.metric_catalogue.CATALOGUE` (name, unit, label, direction, kind),
+the one place that protocol (`cwi eval`'s table), compare (`cwi compare`'s tables and chart) and
+sim2sim's summary read.
 
 Confidence intervals (`episode_statistics`, `bootstrap_intervals`): a percentile bootstrap over
 episodes. Each metric is written as a statistic of per-episode parts (sums and counts, or
@@ -24,37 +25,6 @@ from typing import Any, TypedDict
 import numpy as np
 
 from cwi import geometry
-
-
-@dataclass(frozen=True)
-class MetricInfo:
-  """What a summary metric is: its unit, its short label, which way is better, whether it measures
-  locomotion (command tracking of the base), and one line on what it is."""
-
-  name: str
-  unit: str
-  label: str
-  description: str
-  higher_is_better: bool = False
-  locomotion: bool = False
-
-
-CATALOGUE: dict[str, MetricInfo] = {
-  m.name: m
-  for m in (
-    MetricInfo("SR", "%", "SR", "episodes balanced with mean key-body error < 0.5 m", True),
-    MetricInfo("p_err_mm", "mm", "p_err", "position error of the upper key bodies"),
-    MetricInfo("R_err_rad", "rad", "R_err", "orientation error of the upper key bodies"),
-    MetricInfo("p_ee_mm", "mm", "p_ee", "position error of the two hands"),
-    MetricInfo("R_ee_rad", "rad", "R_ee", "orientation error of the two hands"),
-    MetricInfo("v_err", "m/s", "v_err", "planar base velocity error", locomotion=True),
-    MetricInfo("omega_err", "rad/s", "omega_err", "yaw rate error", locomotion=True),
-    MetricInfo("h_err_mm", "mm", "h_err", "base height error", locomotion=True),
-    MetricInfo("q_ddot_p95", "rad/s^2", "q_ddot_p95", "95th percentile of |joint acceleration|"),
-    MetricInfo("d_dtw", "rad", "d_dtw", "relaxed-DTW distance of the legs to the curated clips"),
-  )
-}
-"""The summary metrics (`summarize`'s keys), in the order tables show them."""
 
 DEFAULT_SR_THRESHOLD = 0.5
 """m: an episode fails once its mean key-body distance reaches this (paper: 0.5 m)."""

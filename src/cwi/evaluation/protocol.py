@@ -20,6 +20,7 @@ import numpy as np
 
 from cwi.evaluation import metrics
 from cwi.files import write_json
+from cwi.metric_catalogue import CATALOGUE
 from cwi.runs import TrainedRun, method_of_checkpoint, task_of_checkpoint
 
 __all__ = ["method_of_checkpoint", "task_of_checkpoint"]  # their home is cwi.runs
@@ -285,7 +286,7 @@ def format_table(result: dict) -> str:
     f"{result['task']}  ({result['checkpoint']['path']})",
     f"{'metric':<12} {'value':>10} {'unit':<8} 95 % CI (bootstrap over {episodes} episodes)",
   ]
-  for name, info in metrics.CATALOGUE.items():
+  for name, info in CATALOGUE.items():
     value = result["metrics"].get(name)
     text = "n/a" if value is None else f"{value:10.4g}"
     lines.append(f"{name:<12} {text:>10} {info.unit:<8} {format_interval(intervals.get(name))}")
