@@ -646,7 +646,8 @@ def test_the_teleop_page_drives_the_simulated_robot(student_export, tmp_path) ->
 def as_shipped(student_export, tmp_path, monkeypatch) -> Path:
   """`student_export` standing in for the shipped Oli policy (`cwi.examples.SHIPPED_POLICIES`)."""
   shipped = tmp_path / "policies"
-  shutil.copytree(student_export, shipped / "oli")
+  # Without the logs other tests' runs left in the export folder.
+  shutil.copytree(student_export, shipped / "oli", ignore=shutil.ignore_patterns("sim2sim*.json"))
   monkeypatch.setattr("cwi.examples.SHIPPED_POLICIES", shipped)
   return shipped / "oli"
 
