@@ -2,12 +2,12 @@
 in minutes on a CPU.
 
 First the shipped Oli student (`cwi.examples.shipped_policy`) in plain MuJoCo (`cwi sim2sim`) over
-the mixed 60 s command script (`cwi.examples.MIXED_SCRIPT`), its tracking errors printed and a
-video written where offscreen rendering works. Then: synthetic dataset (motion -> retarget ->
-M_u / M_l) -> teacher (multi-critic PPO with dual AMP) for a few iterations -> student (PPO +
-annealed BC from that teacher) for a few iterations -> the student evaluated on fresh episodes ->
-`report.json` / `report.txt`. A few iterations train
-nothing useful; the demo shows that every stage runs and what each writes, not a good policy.
+the mixed 60 s command script (`cwi.examples.MIXED_SCRIPT`), its tracking errors printed (and a
+video with `--video`, where offscreen rendering works). Then: synthetic dataset (motion ->
+retarget -> M_u / M_l) -> teacher (multi-critic PPO with dual AMP) for a few iterations -> student
+(PPO + annealed BC from that teacher) for a few iterations -> the student evaluated on fresh
+episodes -> `report.json` / `report.txt`. A few iterations train nothing useful; that part shows
+that every stage runs and what each writes, not a good policy.
 """
 
 from __future__ import annotations
@@ -35,9 +35,10 @@ class DemoOptions:
   seed: int = 0
   shipped_policy: bool = True
   """First drive the shipped trained student through the mixed 60 s script in sim2sim."""
-  video: bool = True
-  """Record that run to `<out>/shipped_policy.mp4` (skipped, with the reason, where offscreen
-  rendering is unavailable: set MUJOCO_GL=egl or osmesa on a headless machine)."""
+  video: bool = False
+  """Also record that run to `<out>/shipped_policy.mp4` (skipped, with the reason, where offscreen
+  rendering is unavailable). Off by default: software rendering runs at about 0.1x real time, so
+  the 60 s take about 10 minutes on a CPU without a GPU."""
 
 
 class _CommonTrainOptions(TypedDict):
