@@ -167,6 +167,11 @@ def run_shipped_policy(options: DemoOptions, out: Path, log: Callable[[str], Non
   summary = run_sim2sim(run, log=log)
   summary = {**summary, "fall_count": len(summary["falls"]), "export": str(export)}
   log("           " + _shipped_line(summary))
+  provenance = export / "provenance.json"
+  if provenance.is_file():  # What the shipped policy is (and is not yet), in its own words.
+    import json
+
+    log(f"           {json.loads(provenance.read_text()).get('what', '')} ({provenance})")
   return summary
 
 
