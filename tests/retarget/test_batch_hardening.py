@@ -167,7 +167,14 @@ def _start(inputs: Path, out: Path, cli: bool) -> subprocess.Popen:
       "PYTHONWARNINGS": "ignore::FutureWarning",
     },
     start_new_session=True,  # a process group of its own, like a terminal's foreground job
+    # As a shell starts a job: Ctrl-C at its default. An ignored SIGINT is inherited through exec,
+    # and Python then never raises KeyboardInterrupt, whatever the code under test does.
+    preexec_fn=_default_sigint,
   )
+
+
+def _default_sigint() -> None:
+  signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _busy_workers(parent: subprocess.Popen, out: Path, timeout_s: float = 180.0) -> list[int]:
