@@ -5,11 +5,12 @@ runner calls), naming themselves; this module knows no algorithm class (no impor
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, TypeVar, get_args, runtime_checkable
+from typing import Any, Protocol, TypeVar, get_args, runtime_checkable
 
+from rsl_rl.algorithms import PPO
 from rsl_rl.env import VecEnv
 from rsl_rl.models import MLPModel
 from rsl_rl.utils import resolve_callable, resolve_obs_groups
@@ -28,10 +29,8 @@ from cwi.learning.discriminator import AmpStyle
 from cwi.learning.options import TeacherDiscriminators
 from cwi.learning.storage import GroupedRolloutStorage
 
-if TYPE_CHECKING:
-  from cwi.learning.mc_ppo import MultiCriticPPO
-
-A = TypeVar("A", bound="MultiCriticPPO")
+# Bound by rsl_rl's PPO, not our MultiCriticPPO: mc_ppo imports this module (no cycle).
+A = TypeVar("A", bound=PPO)
 
 TEACHER_DISCRIMINATORS = get_args(TeacherDiscriminators)
 TEACHER_ACTOR_CFG = "cwi_actor_cfg"
@@ -52,7 +51,7 @@ def build_multi_critic_ppo(
   env: VecEnv,
   cfg: dict,
   device: str,
-  algorithm_class: type[A],
+  algorithm_class: Callable[..., A],
   **algorithm_kwargs: Any,
 ) -> A:
   # rsl_rl's runner and logger read these back from the cfg (PPO resolves them to None when off).
