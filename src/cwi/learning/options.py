@@ -14,6 +14,7 @@ Stage = Literal["teacher", "student"]
 StudentVariant = Literal["deploy", "joint"]
 Distillation = Literal["rl+bc", "bc", "rl"]
 UpperReference = Literal["m_u", "random_joints"]
+LrSchedule = Literal["adaptive", "fixed"]
 StartState = Literal["data", "standing"]
 STUDENT_TASK_VARIANT = {"deploy": "student", "joint": "student_joint"}
 
@@ -66,3 +67,12 @@ class TrainOptions:
   data to `--resume` a standing run is the next one (docs/cpu_recipe.md); `cwi eval` starts from
   the data either way."""
   randomization: bool = True
+  init_std: float | None = None
+  """The actor's initial action std (action units). Left out: the `--resume` run's, else the
+  task's (1.0, mjlab's). A new run's only: a resumed actor keeps its learnt std."""
+  learning_rate: float | None = None
+  """PPO's (initial) learning rate. Left out: the `--resume` run's, else the task's (1e-3)."""
+  lr_schedule: LrSchedule | None = None
+  """adaptive (rsl_rl's KL rule, floor 1e-5) or fixed. Left out: the `--resume` run's, else the
+  task's (adaptive). With a small init_std the adaptive rule sits at its floor (docs/cpu_recipe.md
+  section 6)."""

@@ -101,6 +101,13 @@ def agent_cfg(options: TrainOptions) -> dict:
   # One value head per group that carries a reward (no style head without AMP), recorded here.
   alg.reward_groups = active_reward_groups(alg.reward_groups, options.amp)
   alg.single_critic = options.single_critic
+  if options.init_std is not None:
+    distribution = dict(cfg.actor.distribution_cfg or {})
+    cfg.actor.distribution_cfg = {**distribution, "init_std": options.init_std}
+  if options.learning_rate is not None:
+    alg.learning_rate = options.learning_rate
+  if options.lr_schedule is not None:
+    alg.schedule = options.lr_schedule
   if options.stage == "student":
     if options.distillation == "rl":
       alg.teacher_checkpoint, alg.bc = None, None
@@ -115,7 +122,7 @@ def agent_cfg(options: TrainOptions) -> dict:
 
 RUN_FIXES = ("robot", "variant", "method", "dataset", "amp", "single_critic")
 """What a `--resume` checkpoint's run fixes (its task, method, data and learner)."""
-RUN_DEFAULTS = ("start_state",)
+RUN_DEFAULTS = ("start_state", "init_std", "learning_rate", "lr_schedule")
 """What a `--resume` run gives the options left out; a given one wins (a curriculum step)."""
 TEACHER_FIXES = ("robot", "method", "dataset", "amp")
 """What a `--teacher` checkpoint's run fixes for its student (robot and data: the student acts on
@@ -233,6 +240,10 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
 
   if options.num_envs < 1 or options.max_iterations < 1:
     raise ValueError("num_envs and max_iterations must be at least 1")
+  for name in ("init_std", "learning_rate"):
+    value = getattr(options, name)
+    if value is not None and not (math.isfinite(value) and value > 0):
+      raise ValueError(f"--{name.replace('_', '-')} {value}: expected a positive number")
   options = from_checkpoint_runs(options)
   if options.start_state is None:
     options = replace(options, start_state="data")
