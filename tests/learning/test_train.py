@@ -144,3 +144,36 @@ def test_standing_starts_are_a_run_fact(tmp_path, oli_dataset, teacher_run) -> N
   assert from_checkpoint_runs(TrainOptions(resume=checkpoint)).start_state == "standing"
   resumed = from_checkpoint_runs(TrainOptions(resume=checkpoint, start_state="data"))
   assert resumed.start_state == "data"
+
+
+def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) -> None:
+  import shutil
+
+  from cwi.scripts.train import agent_cfg, from_checkpoint_runs
+
+  cfg = agent_cfg(TrainOptions(init_std=0.3, learning_rate=2e-4, lr_schedule="fixed"))
+  assert cfg["actor"]["distribution_cfg"]["init_std"] == 0.3
+  assert cfg["algorithm"]["learning_rate"] == 2e-4 and cfg["algorithm"]["schedule"] == "fixed"
+  default = agent_cfg(TrainOptions())
+  assert default["actor"]["distribution_cfg"]["init_std"] == 1.0
+  assert default["algorithm"]["schedule"] == "adaptive"
+  # A resume keeps the run's learner options unless given others.
+  run = tmp_path / "run"
+  shutil.copytree(teacher_run.run_dir, run)
+  summary = json.loads((run / "summary.json").read_text())
+  summary["options"].update(init_std=0.3, learning_rate=1e-4, lr_schedule="fixed")
+  (run / "summary.json").write_text(json.dumps(summary))
+  checkpoint = str(run / teacher_run.checkpoint.name)
+  resumed = from_checkpoint_runs(TrainOptions(resume=checkpoint))
+  assert (resumed.init_std, resumed.learning_rate, resumed.lr_schedule) == (0.3, 1e-4, "fixed")
+  assert (
+    from_checkpoint_runs(TrainOptions(resume=checkpoint, learning_rate=5e-5)).learning_rate == 5e-5
+  )
+
+
+@pytest.mark.parametrize("flag", ["--init-std", "--learning-rate"])
+@pytest.mark.parametrize("value", ["0", "-1", "nan"])
+def test_learner_options_must_be_positive(flag, value, capsys) -> None:
+  assert main(["train", "teacher", flag, value, "--num-envs", "1", "--max-iterations", "1"]) == 2
+  err = capsys.readouterr().err
+  assert flag in err and "positive" in err
