@@ -76,6 +76,10 @@ def _obs(stage: str, n: int, device: str, gen: torch.Generator):
   return TensorDict(data, batch_size=[n], device=device)
 
 
+AMP_OVERRIDES: dict[str, int] = {}
+"""`--amp-batch-size` / `--amp-update-steps`: set on every configuration's AMP cfg."""
+
+
 def _cfg(config: str) -> dict:
   """The registered Oli task's learner cfg (`cwi.tasks.rl_cfg.rl_cfg`) as the runner's dict."""
   from cwi.learning.build import without_unset_options
@@ -154,6 +158,7 @@ def build(config: str, num_envs: int, num_steps: int, device: str, seed: int = 0
   gen = torch.Generator(device=device).manual_seed(seed)
   torch.manual_seed(seed)
   cfg = _cfg(config)
+  cfg["algorithm"]["amp"].update(AMP_OVERRIDES)
   stage = "student" if config == "student" else "teacher"
   obs = _obs(stage, num_envs, device, gen)
   stock = config == "rsl_rl"
@@ -398,7 +403,12 @@ def main() -> dict:
     type=int,
     help="torch.set_num_threads (CPU); 1 gives steadier figures on a small shared machine",
   )
+  parser.add_argument("--amp-batch-size", type=int, help="windows per discriminator step")
+  parser.add_argument("--amp-update-steps", type=int, help="discriminator steps per update")
   args = parser.parse_args()
+  for key in ("batch_size", "update_steps"):
+    if getattr(args, f"amp_{key}") is not None:
+      AMP_OVERRIDES[key] = getattr(args, f"amp_{key}")
   cuda = args.device.startswith("cuda")
   if args.num_envs is None:
     args.num_envs = 4096 if cuda else 256
@@ -417,6 +427,7 @@ def main() -> dict:
     "device_name": torch.cuda.get_device_name(args.device) if cuda else None,
     "torch_threads": torch.get_num_threads(),
     "num_envs": args.num_envs,
+    "amp_overrides": dict(AMP_OVERRIDES),
     "num_steps_per_env": args.num_steps,
     "configs": rows,
   }

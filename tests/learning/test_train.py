@@ -10,7 +10,7 @@ import torch
 
 from cwi.cli import main
 from cwi.learning.build import TEACHER_ACTOR_CFG
-from cwi.learning.options import TrainOptions
+from cwi.learning.options import CPU_AMP_BATCH_SIZE, TrainOptions
 from cwi.scripts.train import run_training
 from tests.helpers import small_run
 
@@ -157,6 +157,10 @@ def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) 
   default = agent_cfg(TrainOptions())
   assert default["actor"]["distribution_cfg"]["init_std"] == 1.0
   assert default["algorithm"]["schedule"] == "adaptive"
+  # The discriminators' batch: CPU_AMP_BATCH_SIZE on the CPU, the task's on a GPU, or as given.
+  assert default["algorithm"]["amp"]["batch_size"] == CPU_AMP_BATCH_SIZE
+  assert agent_cfg(TrainOptions(device="cuda:0"))["algorithm"]["amp"]["batch_size"] == 4096
+  assert agent_cfg(TrainOptions(amp_batch_size=64))["algorithm"]["amp"]["batch_size"] == 64
   # A resume keeps the run's learner options unless given others.
   run = tmp_path / "run"
   shutil.copytree(teacher_run.run_dir, run)
@@ -171,9 +175,11 @@ def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) 
   )
 
 
-@pytest.mark.parametrize("flag", ["--init-std", "--learning-rate"])
+@pytest.mark.parametrize("flag", ["--init-std", "--learning-rate", "--amp-batch-size"])
 @pytest.mark.parametrize("value", ["0", "-1", "nan"])
 def test_learner_options_must_be_positive(flag, value, capsys) -> None:
+  if flag == "--amp-batch-size" and value == "nan":
+    value = "-4"  # an int option: tyro refuses "nan" itself
   assert main(["train", "teacher", flag, value, "--num-envs", "1", "--max-iterations", "1"]) == 2
   err = capsys.readouterr().err
   assert flag in err and "positive" in err

@@ -18,6 +18,10 @@ LrSchedule = Literal["adaptive", "fixed"]
 StartState = Literal["data", "standing"]
 STUDENT_TASK_VARIANT = {"deploy": "student", "joint": "student_joint"}
 
+CPU_AMP_BATCH_SIZE = 1024
+"""`TrainOptions.amp_batch_size` on the CPU: the AMP update's cost is linear in it (2 steps x 2
+discriminators: 7.3 s at 4096, 1.3 s at 1024 per 256 x 24-step update on this project's CPU)."""
+
 
 @dataclass
 class TrainOptions:
@@ -72,6 +76,10 @@ class TrainOptions:
   task's (1.0, mjlab's). A new run's only: a resumed actor keeps its learnt std."""
   learning_rate: float | None = None
   """PPO's (initial) learning rate. Left out: the `--resume` run's, else the task's (1e-3)."""
+  amp_batch_size: int | None = None
+  """Expert and policy windows per discriminator step. Left out: the `--resume` run's, else the
+  task's (4096) on a GPU and `CPU_AMP_BATCH_SIZE` on the CPU, where the discriminator update at
+  4096 took 63 % of the learner's time (benchmarks/learner.py, docs/cpu_recipe.md section 6)."""
   lr_schedule: LrSchedule | None = None
   """adaptive (rsl_rl's KL rule, floor 1e-5) or fixed. Left out: the `--resume` run's, else the
   task's (adaptive). With a small init_std the adaptive rule sits at its floor (docs/cpu_recipe.md

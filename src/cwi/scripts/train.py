@@ -43,7 +43,7 @@ from cwi.files import write_json
 from cwi.learning.config import CwiPpoAlgorithmCfg, active_reward_groups
 from cwi.learning.distributed import ranks_from_env
 from cwi.learning.mc_ppo import MultiCriticPPO
-from cwi.learning.options import STUDENT_TASK_VARIANT, TrainOptions
+from cwi.learning.options import CPU_AMP_BATCH_SIZE, STUDENT_TASK_VARIANT, TrainOptions
 from cwi.learning.runner import CwiRunner
 from cwi.runs import SUMMARY_FILE, TrainedRun, checkpoint_path, last_checkpoint
 from cwi.tasks.env_cfg import make_env_cfg, use_standing_starts
@@ -108,6 +108,10 @@ def agent_cfg(options: TrainOptions) -> dict:
     alg.learning_rate = options.learning_rate
   if options.lr_schedule is not None:
     alg.schedule = options.lr_schedule
+  if options.amp_batch_size is not None:
+    alg.amp.batch_size = options.amp_batch_size
+  elif options.device.startswith("cpu"):
+    alg.amp.batch_size = CPU_AMP_BATCH_SIZE
   if options.stage == "student":
     if options.distillation == "rl":
       alg.teacher_checkpoint, alg.bc = None, None
@@ -122,7 +126,7 @@ def agent_cfg(options: TrainOptions) -> dict:
 
 RUN_FIXES = ("robot", "variant", "method", "dataset", "amp", "single_critic")
 """What a `--resume` checkpoint's run fixes (its task, method, data and learner)."""
-RUN_DEFAULTS = ("start_state", "init_std", "learning_rate", "lr_schedule")
+RUN_DEFAULTS = ("start_state", "init_std", "learning_rate", "lr_schedule", "amp_batch_size")
 """What a `--resume` run gives the options left out; a given one wins (a curriculum step)."""
 TEACHER_FIXES = ("robot", "method", "dataset", "amp")
 """What a `--teacher` checkpoint's run fixes for its student (robot and data: the student acts on
@@ -240,7 +244,7 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
 
   if options.num_envs < 1 or options.max_iterations < 1:
     raise ValueError("num_envs and max_iterations must be at least 1")
-  for name in ("init_std", "learning_rate"):
+  for name in ("init_std", "learning_rate", "amp_batch_size"):
     value = getattr(options, name)
     if value is not None and not (math.isfinite(value) and value > 0):
       raise ValueError(f"--{name.replace('_', '-')} {value}: expected a positive number")
