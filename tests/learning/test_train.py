@@ -183,3 +183,22 @@ def test_learner_options_must_be_positive(flag, value, capsys) -> None:
   assert main(["train", "teacher", flag, value, "--num-envs", "1", "--max-iterations", "1"]) == 2
   err = capsys.readouterr().err
   assert flag in err and "positive" in err
+
+
+def test_resume_keeps_the_runs_size_unless_given(tmp_path, teacher_run) -> None:
+  """A `--resume` without `--num-envs` trained 4096 envs on the CPU instead of the run's 256 (16x
+  slower per iteration, and not the run it continues)."""
+  import shutil
+
+  from cwi.scripts.train import from_checkpoint_runs
+
+  run = tmp_path / "run"
+  shutil.copytree(teacher_run.run_dir, run)
+  summary = json.loads((run / "summary.json").read_text())
+  summary["options"].update(num_envs=256, num_steps_per_env=32)
+  (run / "summary.json").write_text(json.dumps(summary))
+  checkpoint = str(run / teacher_run.checkpoint.name)
+  resumed = from_checkpoint_runs(TrainOptions(resume=checkpoint))
+  assert (resumed.num_envs, resumed.num_steps_per_env) == (256, 32)
+  given = from_checkpoint_runs(TrainOptions(resume=checkpoint, num_envs=64, num_steps_per_env=16))
+  assert (given.num_envs, given.num_steps_per_env) == (64, 16)

@@ -40,6 +40,7 @@ class TrainOptions:
   """Student only: deploy (hand keypoints) or joint (plus the 17 upper joint references)."""
   dataset: str = ""
   num_envs: int = 4096
+  """Left out with `--resume`: the run's (as `--num-steps-per-env`)."""
   max_iterations: int = 1000
   device: str = "cpu"
   seed: int = 42

@@ -126,8 +126,17 @@ def agent_cfg(options: TrainOptions) -> dict:
 
 RUN_FIXES = ("robot", "variant", "method", "dataset", "amp", "single_critic")
 """What a `--resume` checkpoint's run fixes (its task, method, data and learner)."""
-RUN_DEFAULTS = ("start_state", "init_std", "learning_rate", "lr_schedule", "amp_batch_size")
-"""What a `--resume` run gives the options left out; a given one wins (a curriculum step)."""
+RUN_DEFAULTS = (
+  "num_envs",
+  "num_steps_per_env",
+  "start_state",
+  "init_std",
+  "learning_rate",
+  "lr_schedule",
+  "amp_batch_size",
+)
+"""What a `--resume` run gives the options left out (its size, start states and learner
+settings); a given one wins (a curriculum step, another machine's size)."""
 TEACHER_FIXES = ("robot", "method", "dataset", "amp")
 """What a `--teacher` checkpoint's run fixes for its student (robot and data: the student acts on
 the teacher's body and is rewarded by its discriminators; method and AMP mode: its stage)."""
@@ -177,7 +186,7 @@ def from_checkpoint_runs(options: TrainOptions) -> TrainOptions:
       recorded = run.options
       options = replace(
         options,
-        **{k: recorded[k] for k in RUN_DEFAULTS if getattr(options, k) is None and k in recorded},
+        **{k: recorded[k] for k in RUN_DEFAULTS if not given(options, k) and k in recorded},
       )
       if run.task != task_of(options):
         raise ValueError(
