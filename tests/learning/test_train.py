@@ -34,6 +34,9 @@ def test_teacher_iteration_writes_a_complete_run(teacher_run) -> None:
   saved = torch.load(teacher_run.checkpoint, weights_only=False)
   assert {"actor_state_dict", "critic_state_dict", "amp_state_dict"} <= set(saved)
   assert saved["infos"][TEACHER_ACTOR_CFG]["hidden_dims"]
+  # The learner settings it used are recorded (a resume elsewhere continues with them).
+  used = {k: summary["options"][k] for k in ("init_std", "lr_schedule", "amp_batch_size")}
+  assert used == {"init_std": 1.0, "lr_schedule": "adaptive", "amp_batch_size": CPU_AMP_BATCH_SIZE}
   # One value head per group.
   last = [v for k, v in saved["critic_state_dict"].items() if k.endswith("weight")][-1]
   assert last.shape[0] == 3
@@ -151,8 +154,12 @@ def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) 
 
   from cwi.scripts.train import agent_cfg, from_checkpoint_runs
 
-  cfg = agent_cfg(TrainOptions(init_std=0.3, learning_rate=2e-4, lr_schedule="fixed"))
-  assert cfg["actor"]["distribution_cfg"]["init_std"] == 0.3
+  cfg = agent_cfg(
+    TrainOptions(init_std=0.3, learning_rate=2e-4, lr_schedule="fixed", entropy_coef=0.0)
+  )
+  assert (
+    cfg["actor"]["distribution_cfg"]["init_std"] == 0.3 and cfg["algorithm"]["entropy_coef"] == 0
+  )
   assert cfg["algorithm"]["learning_rate"] == 2e-4 and cfg["algorithm"]["schedule"] == "fixed"
   default = agent_cfg(TrainOptions())
   assert default["actor"]["distribution_cfg"]["init_std"] == 1.0
@@ -165,11 +172,12 @@ def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) 
   run = tmp_path / "run"
   shutil.copytree(teacher_run.run_dir, run)
   summary = json.loads((run / "summary.json").read_text())
-  summary["options"].update(init_std=0.3, learning_rate=1e-4, lr_schedule="fixed")
+  summary["options"].update(init_std=0.3, learning_rate=1e-4, lr_schedule="fixed", entropy_coef=0.0)
   (run / "summary.json").write_text(json.dumps(summary))
   checkpoint = str(run / teacher_run.checkpoint.name)
   resumed = from_checkpoint_runs(TrainOptions(resume=checkpoint))
-  assert (resumed.init_std, resumed.learning_rate, resumed.lr_schedule) == (0.3, 1e-4, "fixed")
+  settings = (resumed.init_std, resumed.learning_rate, resumed.lr_schedule, resumed.entropy_coef)
+  assert settings == (0.3, 1e-4, "fixed", 0.0)
   assert (
     from_checkpoint_runs(TrainOptions(resume=checkpoint, learning_rate=5e-5)).learning_rate == 5e-5
   )
@@ -183,6 +191,14 @@ def test_learner_options_must_be_positive(flag, value, capsys) -> None:
   assert main(["train", "teacher", flag, value, "--num-envs", "1", "--max-iterations", "1"]) == 2
   err = capsys.readouterr().err
   assert flag in err and "positive" in err
+
+
+@pytest.mark.parametrize("value", ["-0.01", "nan", "inf"])
+def test_entropy_coef_must_be_finite_and_not_negative(value, capsys) -> None:
+  argv = ["train", "teacher", "--entropy-coef", value, "--num-envs", "1", "--max-iterations", "1"]
+  assert main(argv) == 2
+  err = capsys.readouterr().err
+  assert "--entropy-coef" in err and ">= 0" in err
 
 
 def test_resume_keeps_the_runs_size_unless_given(tmp_path, teacher_run) -> None:

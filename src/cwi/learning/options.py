@@ -77,6 +77,10 @@ class TrainOptions:
   task's (1.0, mjlab's). A new run's only: a resumed actor keeps its learnt std."""
   learning_rate: float | None = None
   """PPO's (initial) learning rate. Left out: the `--resume` run's, else the task's (1e-3)."""
+  entropy_coef: float | None = None
+  """PPO's entropy bonus. Left out: the `--resume` run's, else the task's (0.01, mjlab's). On the
+  CPU recipe's teacher it raised the std from 0.30 to 0.34 in 185 iterations while the tracking
+  errors stayed flat (docs/cpu_recipe.md section 6)."""
   amp_batch_size: int | None = None
   """Expert and policy windows per discriminator step. Left out: the `--resume` run's, else the
   task's (4096) on a GPU and `CPU_AMP_BATCH_SIZE` on the CPU, where the discriminator update at

@@ -108,6 +108,8 @@ def agent_cfg(options: TrainOptions) -> dict:
     alg.learning_rate = options.learning_rate
   if options.lr_schedule is not None:
     alg.schedule = options.lr_schedule
+  if options.entropy_coef is not None:
+    alg.entropy_coef = options.entropy_coef
   if options.amp_batch_size is not None:
     alg.amp.batch_size = options.amp_batch_size
   elif options.device.startswith("cpu"):
@@ -133,6 +135,7 @@ RUN_DEFAULTS = (
   "init_std",
   "learning_rate",
   "lr_schedule",
+  "entropy_coef",
   "amp_batch_size",
 )
 """What a `--resume` run gives the options left out (its size, start states and learner
@@ -214,6 +217,21 @@ def _open_run(flag: str, checkpoint: str) -> TrainedRun:
     raise CheckpointError(f"{flag}: {err}") from None
 
 
+def with_learner_settings(options: TrainOptions, train_cfg: dict) -> TrainOptions:
+  """`options` with the learner settings left out set to the values `train_cfg` uses, so that the
+  run's summary records them and a `--resume` (on another device, or after a default changed)
+  continues with the same ones."""
+  algorithm = train_cfg["algorithm"]
+  used = {
+    "init_std": float(train_cfg["actor"]["distribution_cfg"]["init_std"]),
+    "learning_rate": float(algorithm["learning_rate"]),
+    "lr_schedule": algorithm["schedule"],
+    "entropy_coef": float(algorithm["entropy_coef"]),
+    "amp_batch_size": int(algorithm["amp"]["batch_size"]),
+  }
+  return replace(options, **{k: v for k, v in used.items() if getattr(options, k) is None})
+
+
 def new_run_dir(parent: Path, name: str) -> Path:
   """A new folder `parent/name`, or `name-2`, `name-3`, ... when that one exists: made here, so
   two runs started in the same second with the same name never share one."""
@@ -253,10 +271,14 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
 
   if options.num_envs < 1 or options.max_iterations < 1:
     raise ValueError("num_envs and max_iterations must be at least 1")
-  for name in ("init_std", "learning_rate", "amp_batch_size"):
+  positive = ("init_std", "learning_rate", "amp_batch_size")
+  for name in (*positive, "entropy_coef"):
     value = getattr(options, name)
-    if value is not None and not (math.isfinite(value) and value > 0):
-      raise ValueError(f"--{name.replace('_', '-')} {value}: expected a positive number")
+    if value is not None and not (
+      math.isfinite(value) and (value > 0 if name in positive else value >= 0)
+    ):
+      expected = "a positive number" if name in positive else "a number >= 0"
+      raise ValueError(f"--{name.replace('_', '-')} {value}: expected {expected}")
   options = from_checkpoint_runs(options)
   if options.start_state is None:
     options = replace(options, start_state="data")
@@ -270,6 +292,7 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
   env_cfg.seed = options.seed + rank
   train_cfg = agent_cfg(options)
   configure_agent(options.method, train_cfg, options.stage)
+  options = with_learner_settings(options, train_cfg)
   stamp = datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
   experiment = Path(options.log_root).resolve() / train_cfg["experiment_name"]
   name = f"{stamp}_{options.run_name}" if options.run_name else stamp
