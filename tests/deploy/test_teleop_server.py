@@ -398,3 +398,23 @@ def test_watchdog_holds_within_200_ms_of_the_last_send_after_a_flood(config):
     finally:
       client.kill()
       client.wait(timeout=5)
+
+
+@pytest.mark.parametrize(
+  ("since_received", "lag", "reason"),
+  [
+    (0.197, 0.004, "no input for 201 ms"),  # the client went quiet; its last frame was 4 ms late
+    (0.010, 0.300, "input 300 ms late"),  # a backlog: frames keep coming, each far too old
+  ],
+)
+def test_hold_reason_names_what_made_the_input_stale(config, since_received, lag, reason):
+  """The hold's reason: 'late' when the frames' own lag made them stale, 'no input' when the
+  client stopped sending (under load the CI saw 'input 4 ms late' for a client gone quiet)."""
+  now = 100.0
+  with TeleopServer(config, port=0, clock=lambda: now) as server, server._lock:
+    server._client = object()  # type: ignore[assignment]
+    server._calibration = object()  # type: ignore[assignment]
+    server._last_received = now - since_received
+    server._last_lag = lag
+    server._last_sent = server._last_received - lag
+    assert reason in server._hold_reason()

@@ -293,7 +293,9 @@ class TeleopServer:
     if age > timeout:
       if not math.isfinite(age):
         return "no input yet"
-      if now - self._last_received <= timeout:
+      # The age is the last frame's lag plus the time since it arrived: 'late' when the lag is
+      # the larger part (a backlog), 'no input' when the client went quiet.
+      if self._last_lag > now - self._last_received:
         return f"input {self._last_lag * 1e3:.0f} ms late (stale frames dropped)"
       return f"no input for {age * 1e3:.0f} ms"
     if self._targets is None or not self._targets.deadman:
