@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
 import statistics
 import subprocess
@@ -28,8 +27,8 @@ ITERATION_TIME = re.compile(r"Iteration time:\s*([\d.]+)s")
 ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
-def iteration_times(argv: list[str], env: dict[str, str]) -> list[float]:
-  run = subprocess.run(argv, capture_output=True, text=True, env=env, check=False)
+def iteration_times(argv: list[str]) -> list[float]:
+  run = subprocess.run(argv, capture_output=True, text=True, check=False)
   out = ANSI.sub("", run.stdout + run.stderr)
   if run.returncode != 0:
     raise SystemExit(f"{' '.join(argv)}: exit {run.returncode}\n{out[-3000:]}")
@@ -48,7 +47,6 @@ def main() -> dict:
   args = p.parse_args()
   if args.num_envs % args.nproc:
     p.error("--num-envs must be a multiple of --nproc")
-  env = dict(os.environ)
   rows = []
   with tempfile.TemporaryDirectory() as logs:
     for nproc in (1, args.nproc):
@@ -61,7 +59,7 @@ def main() -> dict:
       else:
         argv = [sys.executable, "-m", "torch.distributed.run", "--standalone"]
         argv += ["--nproc-per-node", str(nproc), "-m", "cwi", *train]
-      times = iteration_times(argv, env)
+      times = iteration_times(argv)
       steady = times[1:] or times
       seconds = statistics.median(steady)
       rows.append(
