@@ -200,19 +200,13 @@ def test_grouped_storage_hands_out_the_teacher_actions_of_each_row() -> None:
     storage.add_transition(tr)
 
 
-def test_pure_bc_distils_a_teacher_through_the_runner(tmp_path) -> None:
-  # A fixed random "teacher" actor on the same observations; the student, trained by pure BC
-  # (rl_coef 0) on its own rollouts, must reproduce the teacher's mean actions.
-  from rsl_rl.models import MLPModel
-
+def _distilling_runner(tmp_path, teacher) -> OnPolicyRunner:
+  """A pure-BC (rl_coef 0) runner on the toy task whose teacher is `teacher` (saved as a teacher
+  run's checkpoint)."""
   from cwi.learning.bc import BcSchedule
   from cwi.learning.build import TEACHER_ACTOR_CFG
 
-  torch.manual_seed(0)
-  env = TwoGoalEnv()
-  obs = env.get_observations()
   actor_cfg = {"class_name": "MLPModel", "hidden_dims": [16], "activation": "elu"}
-  teacher = MLPModel(obs, {"actor": ["policy"]}, "actor", 2, hidden_dims=[16])
   path = tmp_path / "teacher.pt"
   torch.save(
     {"actor_state_dict": teacher.state_dict(), "infos": {TEACHER_ACTOR_CFG: actor_cfg}}, path
@@ -226,7 +220,22 @@ def test_pure_bc_distils_a_teacher_through_the_runner(tmp_path) -> None:
   alg.teacher_checkpoint, alg.rl_coef = str(path), 0.0
   alg.bc = BcSchedule(kind="constant", start=1.0)
   alg.schedule = "fixed"
-  runner = OnPolicyRunner(env, _train_dict(cfg), log_dir=None, device="cpu")
+  return OnPolicyRunner(TwoGoalEnv(), _train_dict(cfg), log_dir=None, device="cpu")
+
+
+def _random_teacher():
+  from rsl_rl.models import MLPModel
+
+  obs = TwoGoalEnv().get_observations()
+  return MLPModel(obs, {"actor": ["policy"]}, "actor", 2, hidden_dims=[16])
+
+
+def test_pure_bc_distils_a_teacher_through_the_runner(tmp_path) -> None:
+  # A fixed random "teacher" actor on the same observations; the student, trained by pure BC
+  # (rl_coef 0) on its own rollouts, must reproduce the teacher's mean actions.
+  torch.manual_seed(0)
+  teacher = _random_teacher()
+  runner = _distilling_runner(tmp_path, teacher)
   held_out = TwoGoalEnv(seed=3).get_observations()
   with torch.inference_mode():
     before = (runner.alg.actor(held_out) - teacher(held_out)).abs().mean()
@@ -234,6 +243,25 @@ def test_pure_bc_distils_a_teacher_through_the_runner(tmp_path) -> None:
   with torch.inference_mode():
     after = (runner.alg.actor(held_out) - teacher(held_out)).abs().mean()
   assert after < 0.05 and after < 0.2 * before, (float(before), float(after))
+
+
+def test_bc_on_some_action_dims_imitates_only_those(tmp_path) -> None:
+  # The teacher's reference BC imitates the upper joints only: with bc_action_dims = [0] the
+  # student matches the teacher on action 0 and is not pulled toward it on action 1.
+  torch.manual_seed(0)
+  teacher = _random_teacher()
+  with torch.no_grad():
+    teacher.mlp[-1].bias[1] += 3.0  # action 1 far from the student's start
+  runner = _distilling_runner(tmp_path, teacher)
+  runner.alg.bc_action_dims = torch.tensor([0])
+  held_out = TwoGoalEnv(seed=3).get_observations()
+  with torch.inference_mode():
+    before = (runner.alg.actor(held_out) - teacher(held_out)).abs().mean(dim=0)
+  runner.learn(40)
+  with torch.inference_mode():
+    after = (runner.alg.actor(held_out) - teacher(held_out)).abs().mean(dim=0)
+  assert after[0] < 0.05 and after[0] < 0.2 * before[0], (before.tolist(), after.tolist())
+  assert after[1] > 0.8 * before[1], (before.tolist(), after.tolist())
 
 
 def test_non_finite_actions_stop_the_run_and_keep_earlier_checkpoints(tmp_path) -> None:

@@ -155,8 +155,11 @@ def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) 
   from cwi.scripts.train import agent_cfg, from_checkpoint_runs
 
   cfg = agent_cfg(
-    TrainOptions(init_std=0.3, learning_rate=2e-4, lr_schedule="fixed", entropy_coef=0.0)
+    TrainOptions(
+      init_std=0.3, learning_rate=2e-4, lr_schedule="fixed", entropy_coef=0.0, reference_bc=0.5
+    )
   )
+  assert cfg["algorithm"]["reference_bc"] == 0.5
   assert (
     cfg["actor"]["distribution_cfg"]["init_std"] == 0.3 and cfg["algorithm"]["entropy_coef"] == 0
   )
@@ -164,6 +167,7 @@ def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) 
   default = agent_cfg(TrainOptions())
   assert default["actor"]["distribution_cfg"]["init_std"] == 1.0
   assert default["algorithm"]["schedule"] == "adaptive"
+  assert default["algorithm"]["reference_bc"] == 0
   # The discriminators' batch: CPU_AMP_BATCH_SIZE on the CPU, the task's on a GPU, or as given.
   assert default["algorithm"]["amp"]["batch_size"] == CPU_AMP_BATCH_SIZE
   assert agent_cfg(TrainOptions(device="cuda:0"))["algorithm"]["amp"]["batch_size"] == 4096
@@ -172,12 +176,16 @@ def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) 
   run = tmp_path / "run"
   shutil.copytree(teacher_run.run_dir, run)
   summary = json.loads((run / "summary.json").read_text())
-  summary["options"].update(init_std=0.3, learning_rate=1e-4, lr_schedule="fixed", entropy_coef=0.0)
+  summary["options"].update(
+    init_std=0.3, learning_rate=1e-4, lr_schedule="fixed", entropy_coef=0.0, reference_bc=1.0
+  )
   (run / "summary.json").write_text(json.dumps(summary))
   checkpoint = str(run / teacher_run.checkpoint.name)
   resumed = from_checkpoint_runs(TrainOptions(resume=checkpoint))
   settings = (resumed.init_std, resumed.learning_rate, resumed.lr_schedule, resumed.entropy_coef)
-  assert settings == (0.3, 1e-4, "fixed", 0.0)
+  assert settings == (0.3, 1e-4, "fixed", 0.0) and resumed.reference_bc == 1.0
+  # A curriculum's next stage turns the reference BC off by giving 0.
+  assert from_checkpoint_runs(TrainOptions(resume=checkpoint, reference_bc=0.0)).reference_bc == 0
   assert (
     from_checkpoint_runs(TrainOptions(resume=checkpoint, learning_rate=5e-5)).learning_rate == 5e-5
   )
@@ -193,12 +201,20 @@ def test_learner_options_must_be_positive(flag, value, capsys) -> None:
   assert flag in err and "positive" in err
 
 
+@pytest.mark.parametrize("flag", ["--entropy-coef", "--reference-bc"])
 @pytest.mark.parametrize("value", ["-0.01", "nan", "inf"])
-def test_entropy_coef_must_be_finite_and_not_negative(value, capsys) -> None:
-  argv = ["train", "teacher", "--entropy-coef", value, "--num-envs", "1", "--max-iterations", "1"]
+def test_weights_must_be_finite_and_not_negative(flag, value, capsys) -> None:
+  argv = ["train", "teacher", flag, value, "--num-envs", "1", "--max-iterations", "1"]
   assert main(argv) == 2
   err = capsys.readouterr().err
-  assert "--entropy-coef" in err and ">= 0" in err
+  assert flag in err and ">= 0" in err
+
+
+def test_reference_bc_is_the_teachers() -> None:
+  from cwi.scripts.train import agent_cfg
+
+  with pytest.raises(ValueError, match="--reference-bc is the teacher's"):
+    agent_cfg(TrainOptions(stage="student", teacher="t.pt", reference_bc=1.0))
 
 
 def test_resume_keeps_the_runs_size_unless_given(tmp_path, teacher_run) -> None:

@@ -5,6 +5,7 @@ runner calls), naming themselves; this module knows no algorithm class (no impor
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
@@ -17,6 +18,7 @@ from rsl_rl.utils import resolve_callable, resolve_obs_groups
 from tensordict import TensorDict
 
 from cwi.checkpoints import load_checkpoint, one_line, printable
+from cwi.learning.bc import BcSchedule
 from cwi.learning.config import (
   AMP_OBS,
   CWI_FIELDS,
@@ -27,6 +29,7 @@ from cwi.learning.config import (
 )
 from cwi.learning.discriminator import AmpStyle
 from cwi.learning.options import TeacherDiscriminators
+from cwi.learning.reference_bc import ReferenceUpperActions
 from cwi.learning.storage import GroupedRolloutStorage
 
 # Bound by rsl_rl's PPO, not our MultiCriticPPO: mc_ppo imports this module (no cycle).
@@ -67,6 +70,10 @@ def build_multi_critic_ppo(
   # resolve_symmetry_config gives it; the cfg itself keeps only the names.
   alg_cfg["symmetry_cfg"] = {**symmetry, "env": env} if symmetry else None
   distill = learner.teacher_checkpoint is not None
+  if not (math.isfinite(learner.reference_bc) and learner.reference_bc >= 0):
+    raise ValueError(f"algorithm.reference_bc {learner.reference_bc}: expected a number >= 0")
+  if distill and learner.reference_bc > 0:
+    raise ValueError("algorithm.reference_bc is the teacher's; a student distils its teacher")
   sets = ["actor", "critic"] + ([TEACHER_OBS_SET] if distill else [])
   cfg["obs_groups"] = resolve_obs_groups(obs, cfg["obs_groups"], sets)
   groups = value_head_groups(cfg)
@@ -79,7 +86,7 @@ def build_multi_critic_ppo(
     obs,
     [env.num_actions],
     heads,
-    with_teacher_actions=distill,
+    with_teacher_actions=distill or learner.reference_bc > 0,
     device=device,
   )
   if not isinstance(env, WrapperEnv):
@@ -102,7 +109,13 @@ def build_multi_critic_ppo(
       device,
     )
   # A student task's BC schedule applies only with a teacher (without one it trains with RL).
-  learner = replace(learner, reward_groups=groups, bc=learner.bc if distill else None)
+  bc = learner.bc if distill else None
+  bc_action_dims = None
+  if learner.reference_bc > 0:
+    reference = ReferenceUpperActions(unwrapped)
+    teacher, bc_action_dims = reference, reference.dims
+    bc = BcSchedule("constant", start=learner.reference_bc)
+  learner = replace(learner, reward_groups=groups, bc=bc)
   return algorithm_class(
     actor,
     critic,
@@ -111,6 +124,7 @@ def build_multi_critic_ppo(
     step_dt=float(unwrapped.step_dt),
     amp=amp,
     teacher=teacher,
+    bc_action_dims=bc_action_dims,
     reward_split=_reward_split(unwrapped, device),
     env_reward_groups=_env_reward_groups(unwrapped),
     device=device,

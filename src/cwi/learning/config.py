@@ -111,6 +111,10 @@ class CwiLearnerCfg:
   """lambda(it) of the BC term; set together with teacher_checkpoint."""
   rl_coef: float = 1.0
   """Weight of L_RL; 0 with a BC schedule is pure BC."""
+  reference_bc: float = 0.0
+  """Teacher only: lambda of a BC term on the upper-body action means toward the actions whose
+  joint targets are q_u^ref (`cwi.learning.reference_bc`; the CPU recipe's curriculum, not the
+  paper's); 0 is off."""
 
   @classmethod
   def from_dict(cls, algorithm: Mapping[str, Any]) -> CwiLearnerCfg:
@@ -128,7 +132,12 @@ class CwiLearnerCfg:
     bc = values.get("bc")
     if isinstance(bc, Mapping):
       values["bc"] = BcSchedule(**bc)
-    for name, kind in (("single_critic", bool), ("style_weight", float), ("rl_coef", float)):
+    for name, kind in (
+      ("single_critic", bool),
+      ("style_weight", float),
+      ("rl_coef", float),
+      ("reference_bc", float),
+    ):
       if values.get(name) is None:
         values.pop(name, None)
       else:

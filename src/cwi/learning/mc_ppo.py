@@ -54,7 +54,8 @@ class MultiCriticPPO(PPO):
   windows and trains its discriminators after each PPO update with its own optimizer. `teacher`
   (a frozen actor on the `teacher` observation set) and `bc` turn on distillation: its action
   means are recorded at the student's states and the loss gains lambda(it) x ||mu_s - mu_t||^2;
-  `rl_coef = 0` gives pure BC.
+  `rl_coef = 0` gives pure BC. `bc_action_dims` restricts that term to some action dims (the
+  teacher's reference BC, `cwi.learning.reference_bc`, whose 'teacher' is the reference).
   """
 
   def __init__(
@@ -66,7 +67,8 @@ class MultiCriticPPO(PPO):
     learner: CwiLearnerCfg | None = None,
     step_dt: float = 0.02,
     amp: Any = None,
-    teacher: MLPModel | None = None,
+    teacher: nn.Module | None = None,
+    bc_action_dims: torch.Tensor | None = None,
     reward_split: Callable[[], torch.Tensor] | None = None,
     env_reward_groups: tuple[str, ...] | None = None,
     **ppo_kwargs: Any,
@@ -107,6 +109,7 @@ class MultiCriticPPO(PPO):
     if self.teacher is not None:
       for p in self.teacher.parameters():
         p.requires_grad_(False)
+    self.bc_action_dims = bc_action_dims
     if (teacher is None) != (learner.bc is None):
       raise ValueError("distillation needs both a teacher and a BC schedule (or neither)")
     self.bc = learner.bc
@@ -228,7 +231,10 @@ class MultiCriticPPO(PPO):
         terms[f"value_{name}"] = v
       if self.bc is not None:
         teacher = required(batch.privileged_actions, "batch.privileged_actions")
-        imitation = bc_loss(self.actor.output_mean[:original], teacher)
+        mean = self.actor.output_mean[:original]
+        if self.bc_action_dims is not None:
+          mean, teacher = mean[:, self.bc_action_dims], teacher[:, self.bc_action_dims]
+        imitation = bc_loss(mean, teacher)
         loss = loss + bc_lambda * imitation
         terms["bc"] = imitation
       if self.symmetry is not None:

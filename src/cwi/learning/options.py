@@ -89,3 +89,7 @@ class TrainOptions:
   """adaptive (rsl_rl's KL rule, floor 1e-5) or fixed. Left out: the `--resume` run's, else the
   task's (adaptive). With a small init_std the adaptive rule sits at its floor (docs/cpu_recipe.md
   section 6)."""
+  reference_bc: float | None = None
+  """Teacher only: lambda of a BC term pulling the upper-body action means toward the actions whose
+  joint targets are the reference's q_u^ref (`cwi.learning.reference_bc`): the CPU recipe's
+  curriculum, not the paper's method; 0 turns it off. Left out: the `--resume` run's, else 0."""

@@ -110,6 +110,10 @@ def agent_cfg(options: TrainOptions) -> dict:
     alg.schedule = options.lr_schedule
   if options.entropy_coef is not None:
     alg.entropy_coef = options.entropy_coef
+  if options.reference_bc is not None:
+    if options.stage == "student" and options.reference_bc > 0:
+      raise ValueError("--reference-bc is the teacher's (a student distils its teacher)")
+    alg.reference_bc = options.reference_bc
   if options.amp_batch_size is not None:
     alg.amp.batch_size = options.amp_batch_size
   elif options.device.startswith("cpu"):
@@ -137,6 +141,7 @@ RUN_DEFAULTS = (
   "lr_schedule",
   "entropy_coef",
   "amp_batch_size",
+  "reference_bc",
 )
 """What a `--resume` run gives the options left out (its size, start states and learner
 settings); a given one wins (a curriculum step, another machine's size)."""
@@ -228,6 +233,7 @@ def with_learner_settings(options: TrainOptions, train_cfg: dict) -> TrainOption
     "lr_schedule": algorithm["schedule"],
     "entropy_coef": float(algorithm["entropy_coef"]),
     "amp_batch_size": int(algorithm["amp"]["batch_size"]),
+    "reference_bc": float(algorithm["reference_bc"]),
   }
   return replace(options, **{k: v for k, v in used.items() if getattr(options, k) is None})
 
@@ -272,7 +278,7 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
   if options.num_envs < 1 or options.max_iterations < 1:
     raise ValueError("num_envs and max_iterations must be at least 1")
   positive = ("init_std", "learning_rate", "amp_batch_size")
-  for name in (*positive, "entropy_coef"):
+  for name in (*positive, "entropy_coef", "reference_bc"):
     value = getattr(options, name)
     if value is not None and not (
       math.isfinite(value) and (value > 0 if name in positive else value >= 0)
