@@ -101,22 +101,9 @@ def agent_cfg(options: TrainOptions) -> dict:
   # One value head per group that carries a reward (no style head without AMP), recorded here.
   alg.reward_groups = active_reward_groups(alg.reward_groups, options.amp)
   alg.single_critic = options.single_critic
-  if options.init_std is not None:
-    distribution = dict(cfg.actor.distribution_cfg or {})
-    cfg.actor.distribution_cfg = {**distribution, "init_std": options.init_std}
-  if options.learning_rate is not None:
-    alg.learning_rate = options.learning_rate
-  if options.lr_schedule is not None:
-    alg.schedule = options.lr_schedule
-  if options.entropy_coef is not None:
-    alg.entropy_coef = options.entropy_coef
-  if options.reference_bc is not None:
-    if options.stage == "student" and options.reference_bc > 0:
-      raise ValueError("--reference-bc is the teacher's (a student distils its teacher)")
-    alg.reference_bc = options.reference_bc
-  if options.amp_batch_size is not None:
-    alg.amp.batch_size = options.amp_batch_size
-  elif options.device.startswith("cpu"):
+  if options.stage == "student" and (options.reference_bc or 0) > 0:
+    raise ValueError("--reference-bc is the teacher's (a student distils its teacher)")
+  if options.amp_batch_size is None and options.device.startswith("cpu"):
     alg.amp.batch_size = CPU_AMP_BATCH_SIZE
   if options.stage == "student":
     if options.distillation == "rl":
@@ -127,22 +114,38 @@ def agent_cfg(options: TrainOptions) -> dict:
       alg.teacher_checkpoint = str(options.teacher)
       alg.bc = options.bc or alg.bc
     alg.rl_coef = 0.0 if options.distillation == "bc" else 1.0
-  return asdict(cfg)
+  train = asdict(cfg)
+  if train["actor"].get("distribution_cfg") is None:
+    train["actor"]["distribution_cfg"] = {}
+  for name, (path, _) in LEARNER_SETTINGS.items():
+    value = getattr(options, name)
+    if value is not None:
+      *parents, key = path
+      _at_path(train, parents)[key] = value
+  return train
+
+
+LEARNER_SETTINGS: dict[str, tuple[tuple[str, ...], type]] = {
+  "init_std": (("actor", "distribution_cfg", "init_std"), float),
+  "learning_rate": (("algorithm", "learning_rate"), float),
+  "lr_schedule": (("algorithm", "schedule"), str),
+  "entropy_coef": (("algorithm", "entropy_coef"), float),
+  "amp_batch_size": (("algorithm", "amp", "batch_size"), int),
+  "reference_bc": (("algorithm", "reference_bc"), float),
+}
+"""Each learner option of `TrainOptions` -> its place in the runner's dict cfg and its type: where
+`agent_cfg` writes a given one and `with_learner_settings` reads the one a run used."""
+
+
+def _at_path(cfg: dict, path: list[str] | tuple[str, ...]):
+  for key in path:
+    cfg = cfg[key]
+  return cfg
 
 
 RUN_FIXES = ("robot", "variant", "method", "dataset", "amp", "single_critic")
 """What a `--resume` checkpoint's run fixes (its task, method, data and learner)."""
-RUN_DEFAULTS = (
-  "num_envs",
-  "num_steps_per_env",
-  "start_state",
-  "init_std",
-  "learning_rate",
-  "lr_schedule",
-  "entropy_coef",
-  "amp_batch_size",
-  "reference_bc",
-)
+RUN_DEFAULTS = ("num_envs", "num_steps_per_env", "start_state", *LEARNER_SETTINGS)
 """What a `--resume` run gives the options left out (its size, start states and learner
 settings); a given one wins (a curriculum step, another machine's size)."""
 TEACHER_FIXES = ("robot", "method", "dataset", "amp")
@@ -226,16 +229,12 @@ def with_learner_settings(options: TrainOptions, train_cfg: dict) -> TrainOption
   """`options` with the learner settings left out set to the values `train_cfg` uses, so that the
   run's summary records them and a `--resume` (on another device, or after a default changed)
   continues with the same ones."""
-  algorithm = train_cfg["algorithm"]
   used = {
-    "init_std": float(train_cfg["actor"]["distribution_cfg"]["init_std"]),
-    "learning_rate": float(algorithm["learning_rate"]),
-    "lr_schedule": algorithm["schedule"],
-    "entropy_coef": float(algorithm["entropy_coef"]),
-    "amp_batch_size": int(algorithm["amp"]["batch_size"]),
-    "reference_bc": float(algorithm["reference_bc"]),
+    name: kind(_at_path(train_cfg, path))
+    for name, (path, kind) in LEARNER_SETTINGS.items()
+    if getattr(options, name) is None
   }
-  return replace(options, **{k: v for k, v in used.items() if getattr(options, k) is None})
+  return replace(options, **used)
 
 
 def new_run_dir(parent: Path, name: str) -> Path:
