@@ -60,7 +60,9 @@ def main() -> None:
         joint_error += float((q - upper_reference(env).ref["joint_pos"]).abs().mean())
         counted += 1
     env.close()
-    means = {name: round(float(v) / counted, 4) for name, v in zip(metrics.active_terms, sums)}
+    means = {
+      name: round(float(v) / counted, 4) for name, v in zip(metrics.active_terms, sums, strict=True)
+    }
     means["upper_joint_error_rad"] = round(joint_error / counted, 4)
     result[policy] = means
   print(json.dumps({"robot": args.robot, "dataset": args.dataset, **vars(args), **result}))
