@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from functools import cache
 from typing import TYPE_CHECKING
@@ -13,15 +14,12 @@ if TYPE_CHECKING:
 
 _FACTORIES: dict[str, Callable[[], RobotSpec]] = {}
 _BUILTIN = tuple(BUILTIN_DESCRIPTIONS)
-
-
-def _register_builtin() -> None:
-  # The built-in robots' actuators and collisions are mjlab cfgs: imported when a spec is built.
-  from cwi.robots.g1 import make_g1_spec
-  from cwi.robots.oli import make_oli_spec
-
-  _FACTORIES.setdefault("oli", make_oli_spec)
-  _FACTORIES.setdefault("g1", make_g1_spec)
+_BUILTIN_FACTORIES = {
+  "oli": ("cwi.robots.oli", "make_oli_spec"),
+  "g1": ("cwi.robots.g1", "make_g1_spec"),
+}
+"""Built-in robot -> (module, factory), imported when that robot is asked for: G1's module is
+mjlab's asset zoo (importing mjlab takes seconds), Oli's needs no mjlab until an entity is built."""
 
 
 def robot_names() -> tuple[str, ...]:
@@ -37,10 +35,12 @@ def robot_description(name: str) -> str:
 @cache
 def get_robot(name: str) -> RobotSpec:
   """The RobotSpec registered under `name` ('oli', 'g1')."""
-  _register_builtin()
   key = name.lower()
+  if key not in _FACTORIES and key in _BUILTIN_FACTORIES:
+    module, factory = _BUILTIN_FACTORIES[key]
+    _FACTORIES[key] = getattr(importlib.import_module(module), factory)
   if key not in _FACTORIES:
-    raise KeyError(f"unknown robot '{name}'; known robots: {', '.join(_FACTORIES)}")
+    raise KeyError(f"unknown robot '{name}'; known robots: {', '.join(robot_names())}")
   return _FACTORIES[key]()
 
 

@@ -76,10 +76,10 @@ def make_g1_spec() -> RobotSpec:
       HandKeypointFrame("right", "right_palm", "right_wrist_yaw_link", HAND_KEYPOINT_OFFSETS),
     ),
     nominal_joint_pos=dict(g1.KNEES_BENT_KEYFRAME.joint_pos or {}),
-    actuators=actuators,
+    actuators_fn=lambda: actuators,
     velocity_limits=velocity_limits,
     action_scale=dict(g1.G1_ACTION_SCALE),
     feasible_base_height=FEASIBLE_BASE_HEIGHT,
-    collisions=(g1.FULL_COLLISION,),
+    collisions_fn=lambda: (g1.FULL_COLLISION,),
     notes=("the head rides on torso_link (no neck joints)",),
   )

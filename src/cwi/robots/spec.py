@@ -180,14 +180,17 @@ class RobotSpec:
   hand_frames: tuple[HandKeypointFrame, HandKeypointFrame]
   nominal_joint_pos: Mapping[str, float]
   """Regex -> q0 (rad); joints matched by no pattern are at 0."""
-  actuators: tuple[BuiltinPositionActuatorCfg, ...]
+  actuators_fn: Callable[[], tuple[BuiltinPositionActuatorCfg, ...]]
+  """Builds the PD actuators (mjlab cfgs; `actuators`): called when they are first read, so that
+  a spec is built, and its kinematics used (retargeting), without importing mjlab."""
   velocity_limits: Mapping[str, float]
   """Regex -> joint speed limit (rad/s)."""
   action_scale: Mapping[str, float]
   """Regex -> alpha (rad)."""
   feasible_base_height: tuple[float, float]
   """Base heights reachable standing on flat feet (cwi.robots.feasibility; regression-tested)."""
-  collisions: tuple[CollisionCfg, ...] = ()
+  collisions_fn: Callable[[], tuple[CollisionCfg, ...]] = tuple
+  """Builds the collision settings (mjlab cfgs; `collisions`), as `actuators_fn`."""
   soft_joint_pos_limit_factor: float = 0.9
   requested_command_ranges: CommandRanges = PAPER_COMMAND_RANGES
   physics_dt: float = 0.005
@@ -241,6 +244,14 @@ class RobotSpec:
     return {
       j: float(resolve_by_pattern(self.nominal_joint_pos, j, "q0", 0.0)) for j in self.joint_names
     }
+
+  @cached_property
+  def actuators(self) -> tuple[BuiltinPositionActuatorCfg, ...]:
+    return tuple(self.actuators_fn())
+
+  @cached_property
+  def collisions(self) -> tuple[CollisionCfg, ...]:
+    return tuple(self.collisions_fn())
 
   # Models.
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 import re
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
-from mjlab.actuator import BuiltinPositionActuatorCfg
-from mjlab.utils.spec_config import CollisionCfg
 
 from cwi.robots.builtin import BUILTIN_DESCRIPTIONS
 from cwi.robots.spec import (
@@ -22,6 +21,10 @@ from cwi.robots.spec import (
   sided_joint_names,
   sided_key_bodies,
 )
+
+if TYPE_CHECKING:  # mjlab's cfgs are built when an entity is, not to read Oli's spec.
+  from mjlab.actuator import BuiltinPositionActuatorCfg
+  from mjlab.utils.spec_config import CollisionCfg
 
 OLI_XML: Path = Path(__file__).parent / "oli.xml"
 
@@ -64,14 +67,21 @@ NOMINAL_JOINT_POS: dict[str, float] = {
 }
 
 FOOT_COLLISION = r"^(left|right)_foot_collision$"
-FULL_COLLISION = CollisionCfg(
-  geom_names_expr=(r".*_collision",),
-  contype=1,
-  conaffinity=1,
-  condim={FOOT_COLLISION: 3, r".*_collision": 1},
-  priority={FOOT_COLLISION: 1, r".*": 0},
-  friction={FOOT_COLLISION: (0.6,)},
-)
+
+
+def _collisions() -> tuple[CollisionCfg, ...]:
+  from mjlab.utils.spec_config import CollisionCfg
+
+  full = CollisionCfg(
+    geom_names_expr=(r".*_collision",),
+    contype=1,
+    conaffinity=1,
+    condim={FOOT_COLLISION: 3, r".*_collision": 1},
+    priority={FOOT_COLLISION: 1, r".*": 0},
+    friction={FOOT_COLLISION: (0.6,)},
+  )
+  return (full,)
+
 
 # Lowest and highest base height standing balanced on flat feet, from
 # cwi.robots.feasibility.base_height_range (tests recompute it).
@@ -96,17 +106,25 @@ def _armature_of(patterns: tuple[str, ...]) -> float:
   return values.pop()
 
 
-def _actuators() -> tuple[BuiltinPositionActuatorCfg, ...]:
-  actuators = []
+def _motor_gains() -> tuple[tuple[tuple[str, ...], float, float, float], ...]:
+  """Per motor group: (joint patterns, effort limit, stiffness, damping)."""
+  gains = []
   for patterns, (effort, _speed) in MOTOR_GROUPS.items():
     stiffness, damping = pd_gains_from_armature(_armature_of(patterns))
-    # armature=None keeps the value written in oli.xml.
-    actuators.append(
-      BuiltinPositionActuatorCfg(
-        target_names_expr=patterns, stiffness=stiffness, damping=damping, effort_limit=effort
-      )
+    gains.append((patterns, effort, stiffness, damping))
+  return tuple(gains)
+
+
+def _actuators() -> tuple[BuiltinPositionActuatorCfg, ...]:
+  from mjlab.actuator import BuiltinPositionActuatorCfg
+
+  # armature=None keeps the value written in oli.xml.
+  return tuple(
+    BuiltinPositionActuatorCfg(
+      target_names_expr=patterns, stiffness=stiffness, damping=damping, effort_limit=effort
     )
-  return tuple(actuators)
+    for patterns, effort, stiffness, damping in _motor_gains()
+  )
 
 
 OLI_ACTION_SCALE_EFFORT_FRACTION = 1.0
@@ -119,13 +137,11 @@ action_scale): checkpoints trained with another scale do not match it."""
 
 
 def make_oli_spec() -> RobotSpec:
-  actuators = _actuators()
-  action_scale: dict[str, float] = {}
-  for a in actuators:
-    if a.effort_limit is None:  # _actuators gives every group its motor's effort.
-      raise ValueError(f"Oli actuator {a.target_names_expr}: no effort limit for the action scale")
-    for p in a.target_names_expr:
-      action_scale[p] = OLI_ACTION_SCALE_EFFORT_FRACTION * a.effort_limit / a.stiffness
+  action_scale = {
+    p: OLI_ACTION_SCALE_EFFORT_FRACTION * effort / stiffness
+    for patterns, effort, stiffness, _damping in _motor_gains()
+    for p in patterns
+  }
   return RobotSpec(
     name="oli",
     description=BUILTIN_DESCRIPTIONS["oli"],
@@ -154,11 +170,11 @@ def make_oli_spec() -> RobotSpec:
       HandKeypointFrame("right", "right_hand_frame", "right_hand_manip", HAND_KEYPOINT_OFFSETS),
     ),
     nominal_joint_pos=NOMINAL_JOINT_POS,
-    actuators=actuators,
+    actuators_fn=_actuators,
     velocity_limits={p: speed for patterns, (_e, speed) in MOTOR_GROUPS.items() for p in patterns},
     action_scale=action_scale,
     feasible_base_height=FEASIBLE_BASE_HEIGHT,
-    collisions=(FULL_COLLISION,),
+    collisions_fn=_collisions,
     notes=(
       "serial abstraction of the ankle and waist roll/pitch linkages (combined 84 N m limits)",
     ),
