@@ -32,14 +32,14 @@ class ReferenceUpperActions(nn.Module):
 
   def __init__(self, env: ManagerBasedRlEnv) -> None:
     super().__init__()
+    from mjlab.envs.mdp.actions.actions import JointPositionAction
+
     from cwi.env.mdp.quantities import upper_reference
     from cwi.robots import get_robot
 
     self._env = env
     self._upper_reference = upper_reference
     upper_joints = get_robot(upper_reference(env).cfg.robot).upper_joints
-    from mjlab.envs.mdp.actions.actions import JointPositionAction
-
     term = env.action_manager.get_term(ACTION_TERM)
     if not isinstance(term, JointPositionAction):
       raise TypeError(
@@ -62,8 +62,9 @@ class ReferenceUpperActions(nn.Module):
     del obs  # The target is the env's reference itself, not a function of the observation.
     q_ref = self._upper_reference(self._env).ref["joint_pos"]
     scale, offset = self._term.scale, self._term.offset
-    actions = torch.zeros(q_ref.shape[0], self._env.action_manager.total_action_dim)
-    actions = actions.to(q_ref.device)
+    actions = torch.zeros(
+      q_ref.shape[0], self._env.action_manager.total_action_dim, device=q_ref.device
+    )
     actions[:, self.dims] = (q_ref - _at(offset, self.dims)) / _at(scale, self.dims)
     return actions
 
