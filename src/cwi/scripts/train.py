@@ -115,8 +115,6 @@ def agent_cfg(options: TrainOptions) -> dict:
       alg.bc = options.bc or alg.bc
     alg.rl_coef = 0.0 if options.distillation == "bc" else 1.0
   train = asdict(cfg)
-  if train["actor"].get("distribution_cfg") is None:
-    train["actor"]["distribution_cfg"] = {}
   for name, (path, _) in LEARNER_SETTINGS.items():
     value = getattr(options, name)
     if value is not None:
