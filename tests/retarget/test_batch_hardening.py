@@ -307,3 +307,40 @@ def test_an_upright_smpl_human_gives_an_upright_base(tmp_path: Path, robot: str)
     assert np.all(np.abs(head[:, :2] - feet[:, :2]).max(axis=-1) < 0.1)  # the human is upright
     clip = pipeline.retarget(motion)
     assert _base_tilt_deg(clip).max() < 2.0, (source.name, _base_tilt_deg(clip).max())
+
+
+def _amass_with_pelvic_tilt(path: Path, tilt_deg: float, frames: int = 60) -> Path:
+  """An upright AMASS subject whose fitted pelvis is tilted back by `tilt_deg` (posterior pelvic
+  tilt), compensated at the hips and spine1 so thighs and trunk stay vertical: the body's
+  geometry is that of an upright stance, only the pelvis bone's own rotation is tilted."""
+  from scipy.spatial.transform import Rotation
+
+  poses = np.zeros((frames, 156))
+  # Template axes (X left, Y up, Z forward): a rotation about X by -tilt moves up towards back.
+  poses[:, :3] = Rotation.from_euler("x", 90 - tilt_deg, degrees=True).as_rotvec()
+  undo = Rotation.from_euler("x", tilt_deg, degrees=True).as_rotvec()
+  for joint in (1, 2, 3):  # left hip, right hip, spine1: their children hang from the pelvis
+    poses[:, 3 * joint : 3 * joint + 3] = undo
+  trans = np.tile([0.0, 0.0, 0.93], (frames, 1))
+  np.savez(path, poses=poses, trans=trans, betas=np.zeros(16), gender=np.array("male"),
+           mocap_framerate=np.array(30.0))  # fmt: skip
+  return path
+
+
+@pytest.mark.parametrize("robot", ["oli", "g1"])
+def test_a_tilted_smpl_pelvis_of_an_upright_human_gives_an_upright_base(
+  tmp_path: Path, robot: str
+) -> None:
+  """Issue 15 item 16: the base took the SMPL pelvis joint's own rotation, which carries the
+  subject's pelvic tilt (about 10 degrees in a standing AMASS fit), so an upright human gave a base
+  tilted back by about that much. Calibrated on the clip's upright-stance frames, it is upright."""
+  from cwi.motion.load import load_human_motion
+  from cwi.retarget.pipeline import RetargetPipeline
+
+  motion = load_human_motion(_amass_with_pelvic_tilt(tmp_path / "tilted.npz", 10.0))
+  head = motion.position("head")
+  feet = 0.5 * (motion.position("left_ankle") + motion.position("right_ankle"))
+  assert np.all(np.abs(head[:, :2] - feet[:, :2]).max(axis=-1) < 0.1)  # the human is upright
+  clip = RetargetPipeline(robot).retarget(motion)
+  assert _base_tilt_deg(clip).max() < 2.0, _base_tilt_deg(clip).max()
+  assert clip.meta["pelvis_tilt_correction_deg"] == pytest.approx(10.0, abs=1.0)

@@ -71,6 +71,7 @@ class RetargetPipeline:
       "fps": self.fps,
       "kept_source_frames": [start, stop],
       "scales": targets.scales,
+      "pelvis_tilt_correction_deg": float(np.degrees(targets.pelvis_tilt_correction_rad)),
       "weights": asdict(self.solver.weights),
     }
     return RobotClip(

@@ -85,7 +85,12 @@ class RetargetWeights:
 class SolverSettings:
   max_iterations: int = 12
   tolerance: float = 2e-2
-  """Stop when an accepted step lowers the cost by less than this fraction."""
+  """Stop when an accepted step lowers the cost by less than this fraction (at full rate; on the
+  coarse level only after `coarse_patience` such steps in a row)."""
+  coarse_patience: int = 2
+  """A small step on the coarse level often follows rejected ones (high damping) and is no
+  plateau: stopping at the first ended CMU 02_10's coarse solve at cost 36 (the next steps reach
+  5), and the full-rate stage from there gave 33 mm mean key-point error instead of 16."""
   initial_damping: float = 1e-3
 
 
@@ -342,7 +347,11 @@ class Retargeter:
       else:
         level_state = tuple(x[sub] for x in state)
       state, history = self._coarse(stride)._iterate(
-        _subsample_targets(targets, sub), level_state, settings.max_iterations, settings.tolerance
+        _subsample_targets(targets, sub),
+        level_state,
+        settings.max_iterations,
+        settings.tolerance,
+        patience=settings.coarse_patience,
       )
       iterations += len(history) - 1
       previous = stride
@@ -384,10 +393,12 @@ class Retargeter:
     penetration: float | None = None,
     max_rejected: int = 24,
     damping: float | None = None,
+    patience: int = 1,
   ):
     """Levenberg-Marquardt steps from `state`; returns the final state and the cost history.
 
-    An iteration whose step is rejected `max_rejected` times in a row (x10 damping each) ends it."""
+    An iteration whose step is rejected `max_rejected` times in a row (x10 damping each) ends it,
+    and so do `patience` accepted steps in a row that lower the cost by less than `tolerance`."""
     t, n = len(state[2]), self.n
     w = self.weights
     d1 = _difference_gram(t, order=1)
@@ -397,6 +408,7 @@ class Retargeter:
     r, jac, centre, centre_jac = self._frame_terms(targets, state, penetration)
     cost = self._total_cost(targets, state, r, centre)
     history = [cost]
+    small_steps = 0
     for _ in range(max_iterations):
       # Normal equations: blocks H[t, t] and H[t+1, t] (n x n), and the diagonal of H[t+2, t]
       # (only the acceleration terms reach two frames apart).
@@ -446,7 +458,8 @@ class Retargeter:
       r, jac, centre, centre_jac = r_new, jac_new, centre_new, cj_new
       history.append(cost)
       damping = max(damping / 3.0, 1e-9)
-      if improvement < tolerance:
+      small_steps = small_steps + 1 if improvement < tolerance else 0
+      if small_steps >= patience:
         break
     return state, history
 

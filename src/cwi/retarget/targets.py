@@ -33,6 +33,12 @@ stance."""
 CONTACT_SPEED_MPS = 0.35
 MAX_JOINT_SPEED_MPS = 25.0
 """Faster joint motion than this is a capture glitch (e.g. the T-pose frame 0 of CMU files)."""
+UPRIGHT_TRUNK_MAX_RAD = np.radians(10.0)
+"""Upright stance: the trunk (hip centre -> shoulder centre) within this of vertical ..."""
+UPRIGHT_LEG_MIN_STRETCH = 0.95
+"""... and each hip -> ankle distance at least this share of the thigh + shank length."""
+UPRIGHT_MIN_SECONDS = 0.2
+"""The pelvis is calibrated only on at least this much upright stance."""
 
 
 @dataclass(frozen=True)
@@ -48,8 +54,12 @@ class Targets:
   contact: np.ndarray
   """(T, 2) bool, flat-foot stance of the left and right foot."""
   pelvis_frames: np.ndarray
-  """(T, 3, 3) human pelvis orientation relative to the rest pose: the base orientation aimed for
-  (initial guess of the solver)."""
+  """(T, 3, 3) human pelvis orientation relative to the rest pose, calibrated to be upright in
+  upright stance (`calibrate_pelvis`): the base orientation aimed for (initial guess of the
+  solver)."""
+  pelvis_tilt_correction_rad: float
+  """The constant tilt `calibrate_pelvis` removed from the pelvis rotation (0 without upright
+  stance)."""
   scales: dict[str, float]
   ground_shift_m: np.ndarray
   """(T,) vertical shift applied to the scaled targets."""
@@ -86,6 +96,39 @@ def _hip_centre(m: HumanMotion, points: np.ndarray) -> np.ndarray:
   return 0.5 * (points[..., m.index("left_hip"), :] + points[..., m.index("right_hip"), :])
 
 
+def upright_stance(human: HumanMotion) -> np.ndarray:
+  """(T,) bool: the trunk near vertical and both legs nearly straight."""
+  p, rest = human.positions, human.rest_positions
+  trunk = _trunk_top(human, p) - _hip_centre(human, p)
+  upright = _unit(trunk)[:, 2] > np.cos(UPRIGHT_TRUNK_MAX_RAD)
+  for s in SIDES:
+    hip, knee, ankle = (human.index(f"{s}_{j}") for j in ("hip", "knee", "ankle"))
+    leg = np.linalg.norm(rest[knee] - rest[hip]) + np.linalg.norm(rest[ankle] - rest[knee])
+    stretch = np.linalg.norm(p[:, ankle] - p[:, hip], axis=-1)
+    upright &= (stretch >= UPRIGHT_LEG_MIN_STRETCH * leg) & (p[:, ankle, 2] < p[:, hip, 2])
+  return upright
+
+
+def calibrate_pelvis(human: HumanMotion, pelvis_frame: np.ndarray) -> tuple[np.ndarray, float]:
+  """Remove the constant tilt of the source's pelvis joint: (T, 3, 3) frames upright in upright
+  stance, and the tilt removed in radians.
+
+  A skeleton's pelvis rotation is the pelvis bone's, not the body's: a body-model fit carries the
+  subject's pelvic tilt (an upright AMASS subject's SMPL pelvis leans back by about 10 degrees,
+  the hips and spine bending the other way), and copied to the robot it tilted the base, the frame
+  every upper-body feature is expressed in, by as much. The tilt is measured where the body's
+  geometry is upright (`upright_stance`) as the mean of world up seen from the pelvis, and turned
+  away by the smallest rotation; with too little upright stance nothing is changed."""
+  upright = upright_stance(human)
+  if upright.sum() < max(2, round(UPRIGHT_MIN_SECONDS * human.fps)):
+    return pelvis_frame, 0.0
+  up_in_pelvis = _unit(pelvis_frame[upright, 2, :].mean(axis=0))
+  axis = np.cross([0.0, 0.0, 1.0], up_in_pelvis)
+  angle = float(np.arctan2(np.linalg.norm(axis), up_in_pelvis[2]))
+  correction = Rotation.from_rotvec(_unit(axis) * angle).as_matrix()
+  return pelvis_frame @ correction, angle
+
+
 def build_targets(human: HumanMotion, robot: RobotPoints) -> Targets:
   """Scaled, ground-aligned targets for `robot` from a human clip (already at the output rate)."""
   h, r = human, robot.rest_points
@@ -116,7 +159,9 @@ def build_targets(human: HumanMotion, robot: RobotPoints) -> Targets:
   hip_centre = _hip_centre(h, p) * scales["leg"]
   # The rest pose faces +X with Z up (HumanMotion's contract), like the robot's base at its zero
   # pose, so the pelvis rotation relative to rest is the base orientation to aim for.
-  pelvis_frame = Rotation.from_quat(h.rotations[:, h.index("pelvis")][:, [1, 2, 3, 0]]).as_matrix()
+  pelvis_frame, pelvis_tilt = calibrate_pelvis(
+    h, Rotation.from_quat(h.rotations[:, h.index("pelvis")][:, [1, 2, 3, 0]]).as_matrix()
+  )
   # The torso frame comes from geometry (shoulder line, trunk direction), relative to the same
   # geometric frame of the robot at its zero pose.
   trunk = _trunk_top(h, p) - _hip_centre(h, p)
@@ -213,6 +258,7 @@ def build_targets(human: HumanMotion, robot: RobotPoints) -> Targets:
     toe_directions=toe_directions,
     contact=contact,
     pelvis_frames=pelvis_frame,
+    pelvis_tilt_correction_rad=pelvis_tilt,
     scales=scales,
     ground_shift_m=shift,
   )
