@@ -80,15 +80,16 @@ def test_warp_is_quiet_by_default_and_verbose_on_request() -> None:
     assert done.stdout.strip().splitlines()[-1] == expected
 
 
-def test_retargeting_to_oli_imports_no_mjlab() -> None:
+def test_retargeting_to_oli_imports_neither_mjlab_nor_torch() -> None:
   """Reading Oli's spec and building its retargeting pipeline needs MuJoCo, not mjlab (whose
   import took the retarget parent about 5 s; measured 1.23x on the 16 CMU clips): the actuator
-  and collision cfgs are built when an entity is. G1's spec is mjlab's asset zoo."""
+  and collision cfgs are built when an entity is. Nor torch (1.6 s more): the solver's forward
+  kinematics is numpy (`KinematicTree`). G1's spec is mjlab's asset zoo."""
   out = _run(
     "import sys\nfrom cwi.robots import get_robot\n"
     "from cwi.retarget.pipeline import RetargetPipeline\n"
     "spec = get_robot('oli')\nRetargetPipeline('oli')\n"
-    "print('mjlab' in sys.modules, len(spec.action_scale))\n"
+    "print('mjlab' in sys.modules, 'torch' in sys.modules, len(spec.action_scale))\n"
     "spec.actuators\nprint('mjlab' in sys.modules)"
   )
-  assert out.splitlines()[-2:] == ["False 9", "True"]
+  assert out.splitlines()[-2:] == ["False False 9", "True"]

@@ -13,7 +13,7 @@ def standing_upper_body_trajectory(points: RobotPoints, frames: int, fps: float,
   """Legs at q0 (soles flat on the ground), waist and arms on smooth random sinusoids."""
   spec, kin = points.spec, points.kinematics
   rng = np.random.default_rng(seed)
-  lower, upper = kin.joint_lower.numpy(), kin.joint_upper.numpy()
+  lower, upper = kin.joint_lower, kin.joint_upper
   nominal = spec.nominal_pose()
   q0 = np.array([nominal.get(j, 0.0) for j in kin.joint_names])
   t = np.arange(frames)[:, None] / fps

@@ -217,12 +217,14 @@ def _init_worker(options: dict[str, Any]) -> None:
     # Ctrl-C reaches every process of the terminal's group: the parent stops the workers, and
     # workers that also took it would each print a traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-  import torch
   from threadpoolctl import threadpool_limits
 
   # One thread per worker: the cores go to processes, not to tiny matrix products. A forked
   # worker inherits the parent's BLAS / OpenMP pools, sized before any variable here was set.
-  torch.set_num_threads(1)
+  # Retargeting runs without torch; smplx (AMASS with body models) imports it later, under the
+  # OMP_NUM_THREADS=1 that `run_batch` sets.
+  if "torch" in sys.modules:
+    sys.modules["torch"].set_num_threads(1)
   threadpool_limits(1)
   _OPTIONS = options
 
@@ -241,7 +243,7 @@ def _pipeline() -> RetargetPipeline:
 
 def _build_before_fork(options: dict[str, Any]) -> None:
   """Build the pipeline in this (the parent) process, so that forked workers start with it:
-  importing torch and mjlab and building the robot took each spawned worker about 8 s. A
+  importing (then torch and mjlab) and building the robot took each spawned worker about 8 s. A
   pipeline that cannot be built is left to the workers, whose every job then reports why."""
   global _OPTIONS
   _OPTIONS = options
@@ -268,6 +270,13 @@ def _run_job(job: Job) -> JobResult:
     return JobResult(
       str(job.source), str(job.output), "failed", time.perf_counter() - start, error=message
     )
+
+
+def _source_size(job: Job) -> int:
+  try:
+    return job.source.stat().st_size
+  except OSError:
+    return 0  # the worker reports what is wrong with it
 
 
 EXIT_INTERRUPTED = 130
@@ -299,6 +308,9 @@ def run_batch(
       yield JobResult(str(job.source), str(job.output), "skipped", quality=existing)
     else:
       todo.append(job)
+  # Longest first (file size stands for frames): a long clip started last would leave one worker
+  # solving it alone at the end (CMU 13_29, 1913 frames, was the last of 16 clips to finish).
+  todo.sort(key=_source_size, reverse=True)
   options = {"robot": robot, "fps": fps, "mapping": mapping, "body_models": body_models}
   from tqdm import tqdm
 
@@ -320,11 +332,11 @@ def run_batch(
       # Linux forks the workers from a parent that built the pipeline (start-up in milliseconds);
       # elsewhere fork is unsafe (macOS) or missing, and each spawned worker builds its own.
       fork = sys.platform.startswith("linux")
-      if fork:
-        import torch
-
+      torch = sys.modules.get("torch") if fork else None  # loaded by the caller, not by us
+      if torch is not None:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)  # no OpenMP thread team in the parent to fork
+      if fork:
         _build_before_fork(options)
       context = mp.get_context("fork" if fork else "spawn")
       try:
@@ -334,7 +346,7 @@ def run_batch(
             bar.update()
             yield result
       finally:
-        if fork:
+        if torch is not None:
           torch.set_num_threads(threads)
   except KeyboardInterrupt:
     bar.close()

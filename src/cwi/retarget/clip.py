@@ -188,7 +188,9 @@ class RobotClip:
       if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
         raise MotionFormatError(f"{path}: {key}: NaN or infinite values; the clip is not written")
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, allow_pickle=False, **arrays)  # plain arrays only
+    # Uncompressed: deflate shrank float64 clips by only 13 % (CMU 13_29: 4.25 -> 3.68 MB) and
+    # took 0.16 s of its 1.6 s retargeting, 50 times the plain write (np.load reads both).
+    np.savez(buffer, allow_pickle=False, **arrays)  # plain arrays only
     return write_file_atomic(path, buffer.getvalue())
 
 

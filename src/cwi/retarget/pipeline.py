@@ -94,7 +94,7 @@ class RetargetPipeline:
     _, _, points, _, _ = s._evaluate(root_pos, root_rot, joint_pos)
     error = np.linalg.norm(points[:, : s.num_key] - targets.points, axis=-1) * 1000.0
     kin = self.points.kinematics
-    lower, upper = kin.joint_lower.numpy(), kin.joint_upper.numpy()
+    lower, upper = kin.joint_lower, kin.joint_upper
     violations = int(np.sum((joint_pos < lower) | (joint_pos > upper)))
     acc = np.abs(np.diff(joint_pos, n=2, axis=0)) * self.fps**2
     corners_z = points[:, s.corner_index, 2]

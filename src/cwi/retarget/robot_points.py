@@ -14,10 +14,9 @@ from functools import cached_property
 
 import mujoco
 import numpy as np
-import torch
 
 from cwi.motion.human import SIDES
-from cwi.robots.kinematics import RobotKinematics
+from cwi.robots.kinematics import KinematicTree
 from cwi.robots.spec import RobotSpec
 
 KEY_POINT_ROLES = (
@@ -209,7 +208,7 @@ class RobotPoints:
   def __init__(self, spec: RobotSpec) -> None:
     self.spec = spec
     self.model = spec.compile_raw_model()
-    self.kinematics = RobotKinematics(self.model, torch.float64)
+    self.kinematics = KinematicTree(self.model)
     kin = self.kinematics
     data = mujoco.MjData(self.model)
     data.qpos[:] = 0.0
@@ -326,8 +325,4 @@ class RobotPoints:
 
   def forward(self, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray):
     """Body positions and rotations (numpy, float64) for (T,) poses."""
-    with torch.no_grad():
-      pos, rot = self.kinematics.forward(
-        torch.from_numpy(root_pos), torch.from_numpy(root_rot), torch.from_numpy(q)
-      )
-    return pos.numpy(), rot.numpy()
+    return self.kinematics.forward(root_pos, root_rot, q)

@@ -118,14 +118,14 @@ class Retargeter:
     kin = robot.kinematics
     self.nq = kin.num_joints
     self.n = 6 + self.nq
-    self.lower = kin.joint_lower.numpy() + LIMIT_MARGIN_RAD
-    self.upper = kin.joint_upper.numpy() - LIMIT_MARGIN_RAD
+    self.lower = kin.joint_lower + LIMIT_MARGIN_RAD
+    self.upper = kin.joint_upper - LIMIT_MARGIN_RAD
     nominal = robot.spec.nominal_pose()
     self.q0 = np.clip([nominal.get(j, 0.0) for j in kin.joint_names], self.lower, self.upper)
-    self.mask = kin.ancestor_mask.numpy()
-    self.joint_body = kin.joint_body.numpy()
-    self.joint_axis = kin.joint_axis.numpy()
-    self.joint_anchor = kin.joint_anchor.numpy()
+    self.mask = kin.ancestor_mask
+    self.joint_body = kin.joint_body
+    self.joint_axis = kin.joint_axis
+    self.joint_anchor = kin.joint_anchor
     # Points: key points, then 4 sole corners per foot, then the toe-front midpoint per foot,
     # then the lowest point of each foot's collision geometry (not fixed on the foot: `_evaluate`
     # places it at every pose).
