@@ -5,7 +5,8 @@ CPU) on the synthetic dataset (seed 0); the protocol is seeded too. On one machi
 repeat exactly; between CPUs they differ by round-off (`EPISODE_S`), so any change beyond the
 tolerance is a change in what training or evaluation computes: if it is intended (a fix), say so in
 the commit and update the figures from the failure message. Pinned on 2026-12-17 (AMD EPYC, no
-AVX-512) after Oli's action scale and sigma_p changed (docs/cpu_recipe.md).
+AVX-512) after Oli's action scale and sigma_p changed (docs/cpu_recipe.md); re-pinned the same day
+after retargeting calibrated the pelvis (issue 15 item 16), which changes the synthetic clips.
 """
 
 from __future__ import annotations
@@ -18,26 +19,26 @@ from cwi.evaluation.protocol import EvalOptions, run_eval
 
 GOLDEN_METRICS = {
   "SR": 100.0,
-  "p_err_mm": 220.53506337397266,
-  "R_err_rad": 1.20776552317417,
-  "p_ee_mm": 415.6770991452504,
+  "p_err_mm": 219.92069965017436,
+  "R_err_rad": 1.205641454819786,
+  "p_ee_mm": 414.6538503060583,
   "R_ee_rad": 1.4032560541596255,
-  "v_err": 0.7421592253143899,
-  "omega_err": 0.6853295192122459,
-  "h_err_mm": 489.60312232375145,
-  "q_ddot_p95": 70.68523764610286,
+  "v_err": 0.7183963746763766,
+  "omega_err": 0.6883234307169914,
+  "h_err_mm": 488.31467628479004,
+  "q_ddot_p95": 67.57468730211247,
   "d_dtw": None,
 }
 GOLDEN_CI95 = {
   "SR": [100.0, 100.0],
-  "p_err_mm": [192.98988864102284, 248.08023810692248],
-  "R_err_rad": [0.943512212862528, 1.4720188334858122],
-  "p_ee_mm": [346.7357377172448, 484.618460573256],
-  "R_ee_rad": [1.023159104692883, 1.783353003626368],
-  "v_err": [0.42368109279777855, 1.0606373578310013],
-  "omega_err": [0.5035251826047897, 0.9665467441082001],
-  "h_err_mm": [250.42937770485878, 664.1210839152336],
-  "q_ddot_p95": [58.83194273337719, 79.7000927850604],
+  "p_err_mm": [192.3850357896299, 247.4563635107188],
+  "R_err_rad": [0.9403269437381503, 1.4709559659014215],
+  "p_ee_mm": [345.6680367817171, 483.6396638303995],
+  "R_ee_rad": [1.0203887865815056, 1.7860528251305123],
+  "v_err": [0.3987171771004796, 1.0380755722522736],
+  "omega_err": [0.5010482519865036, 0.9754170477390289],
+  "h_err_mm": [251.24377980828285, 664.0757098793983],
+  "q_ddot_p95": [58.811306953430176, 71.4611634612083],
   "d_dtw": None,
 }
 EPISODE_S = 0.4
