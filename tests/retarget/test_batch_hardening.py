@@ -344,3 +344,27 @@ def test_a_tilted_smpl_pelvis_of_an_upright_human_gives_an_upright_base(
   clip = RetargetPipeline(robot).retarget(motion)
   assert _base_tilt_deg(clip).max() < 2.0, _base_tilt_deg(clip).max()
   assert clip.meta["pelvis_tilt_correction_deg"] == pytest.approx(10.0, abs=1.0)
+
+
+def test_without_upright_stance_the_pelvis_is_left_as_it_is(tmp_path: Path) -> None:
+  """Calibration needs upright frames: legs bent (ankles raised 0.3 m) leave none, so nothing
+  is removed, and with them the same clip's tilt is found."""
+  from dataclasses import replace
+
+  from scipy.spatial.transform import Rotation
+
+  from cwi.motion.load import load_human_motion
+  from cwi.retarget.targets import calibrate_pelvis, upright_stance
+
+  motion = load_human_motion(_amass_with_pelvic_tilt(tmp_path / "tilted.npz", 10.0))
+  pelvis = Rotation.from_quat(motion.rotations[:, motion.index("pelvis")][:, [1, 2, 3, 0]])
+  frames = pelvis.as_matrix()
+  assert upright_stance(motion).all()
+  assert np.degrees(calibrate_pelvis(motion, frames)[1]) == pytest.approx(10.0, abs=0.5)
+  positions = motion.positions.copy()
+  for side in ("left", "right"):
+    positions[:, motion.index(f"{side}_ankle"), 2] += 0.3
+  bent = replace(motion, positions=positions)
+  assert not upright_stance(bent).any()
+  unchanged, angle = calibrate_pelvis(bent, frames)
+  assert angle == 0.0 and np.array_equal(unchanged, frames)

@@ -243,7 +243,8 @@ def _pipeline() -> RetargetPipeline:
 
 def _build_before_fork(options: dict[str, Any]) -> None:
   """Build the pipeline in this (the parent) process, so that forked workers start with it:
-  importing (then torch and mjlab) and building the robot took each spawned worker about 8 s. A
+  importing the stack (then with torch and mjlab) and building the robot took each spawned
+  worker about 8 s. A
   pipeline that cannot be built is left to the workers, whose every job then reports why."""
   global _OPTIONS
   _OPTIONS = options
