@@ -9,7 +9,9 @@ Bounds, and why:
 - mean key-body error after scaling <= 40 mm: the targets keep human bone directions on robot
   bone lengths, so what remains is joint-range mismatch: Oli's shoulder roll adducts at most
   0.087 rad (a hanging human arm points further in), its waist pitches at most 0.79 rad; the
-  swordplay and washing clips (02_07, 02_10) sit at those limits (about 32 mm on Oli);
+  swordplay clip (02_07) sits at those limits (about 32 mm on Oli);
+- the washing clip 02_10 within 25 mm: on Oli it came out at 33 mm when the coarse solve stopped
+  at its first small step (16.5 mm with `SolverSettings.coarse_patience`; G1 18 mm either way);
 - skating <= 3 mm per 20 ms step in stance (a foot 'planted' at 15 cm/s at most).
 """
 
@@ -49,3 +51,8 @@ def test_every_clip_retargets(results) -> None:
 def test_quality_within_bounds(results, figure: str, bound: float) -> None:
   worst = max(results, key=lambda r: r.quality[figure])
   assert worst.quality[figure] <= bound, (worst.source, worst.quality)
+
+
+def test_the_washing_clip_is_not_stopped_early(results) -> None:
+  (washing,) = [r for r in results if r.source.endswith("02_10.bvh")]
+  assert washing.quality["key_error_mean_mm"] <= 25.0, washing.quality
