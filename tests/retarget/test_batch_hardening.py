@@ -332,8 +332,9 @@ def test_a_tilted_smpl_pelvis_of_an_upright_human_gives_an_upright_base(
   tmp_path: Path, robot: str
 ) -> None:
   """Issue 15 item 16: the base took the SMPL pelvis joint's own rotation, which carries the
-  subject's pelvic tilt (about 10 degrees in a standing AMASS fit), so an upright human gave a base
-  tilted back by about that much. Calibrated on the clip's upright-stance frames, it is upright."""
+  subject's pelvic tilt (the issue saw about 10 degrees on a standing AMASS clip), so an upright
+  human gave a base tilted back (8.2 degrees on Oli). Calibrated on the clip's upright-stance
+  frames, it is upright."""
   from cwi.motion.load import load_human_motion
   from cwi.retarget.pipeline import RetargetPipeline
 
