@@ -244,8 +244,8 @@ def _pipeline() -> RetargetPipeline:
 def _build_before_fork(options: dict[str, Any]) -> None:
   """Build the pipeline in this (the parent) process, so that forked workers start with it:
   importing the stack (then with torch and mjlab) and building the robot took each spawned
-  worker about 8 s. A
-  pipeline that cannot be built is left to the workers, whose every job then reports why."""
+  worker about 8 s. A pipeline that cannot be built is left to the workers, whose every job then
+  reports why."""
   global _OPTIONS
   _OPTIONS = options
   with contextlib.suppress(Exception):  # reported per job by the workers, as without a fork

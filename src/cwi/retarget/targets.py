@@ -4,9 +4,9 @@ Scaling is per segment, fitted from the two rest poses. Limb bones (thigh, shank
 forearm, hand) keep the human's direction at every frame and take the robot's length. The rigid
 parts (pelvis: hip centre -> hips and base; torso: shoulder centre -> shoulders, head) take the
 robot's own offsets, turned by the human's pelvis rotation (calibrated to be upright where the
-human stands upright: `calibrate_pelvis`) and torso frame. The hip centre moves
-like the human's, scaled by the leg-length ratio (so strides and squat depths fit the robot's
-legs); the shoulder centre hangs from it along the human's trunk, scaled by the trunk-length ratio.
+human stands upright: `calibrate_pelvis`) and torso frame. The hip centre moves like the human's,
+scaled by the leg-length ratio (so strides and squat depths fit the robot's legs); the shoulder
+centre hangs from it along the human's trunk, scaled by the trunk-length ratio.
 
 Ground alignment: a smooth vertical shift, interpolated through the stance frames, puts the target
 ankles in flat-foot stance at the robot's ankle height above its sole (captures drift in height by
@@ -116,8 +116,9 @@ def calibrate_pelvis(human: HumanMotion, pelvis_frame: np.ndarray) -> tuple[np.n
 
   A skeleton's pelvis rotation is the pelvis bone's, not the body's: a body-model fit carries the
   subject's pelvic tilt, the hips and spine bending the other way (issue 15 reports a standing
-  AMASS clip whose base came out about 10 degrees back; the CMU clips carry 1-25 degrees), and
-  copied to the robot it tilted the base, the frame every upper-body feature is expressed in.
+  AMASS clip whose base came out about 10 degrees back; the 16 CMU clips carry 0.6-24.6
+  degrees), and copied to the robot it tilted the base, the frame every upper-body feature is
+  expressed in.
   The tilt is measured where the body's geometry is upright (`upright_stance`) as the mean of
   world up seen from the pelvis, and turned away by the smallest rotation; with too little
   upright stance nothing is changed."""
