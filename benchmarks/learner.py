@@ -78,6 +78,8 @@ def _obs(stage: str, n: int, device: str, gen: torch.Generator):
 
 AMP_OVERRIDES: dict[str, int] = {}
 """`--amp-batch-size` / `--amp-update-steps`: set on every configuration's AMP cfg."""
+PPO_OVERRIDES: dict[str, int] = {}
+"""`--num-mini-batches` / `--num-learning-epochs`: set on every configuration's algorithm cfg."""
 
 
 def _cfg(config: str) -> dict:
@@ -159,6 +161,7 @@ def build(config: str, num_envs: int, num_steps: int, device: str, seed: int = 0
   torch.manual_seed(seed)
   cfg = _cfg(config)
   cfg["algorithm"]["amp"].update(AMP_OVERRIDES)
+  cfg["algorithm"].update(PPO_OVERRIDES)
   stage = "student" if config == "student" else "teacher"
   obs = _obs(stage, num_envs, device, gen)
   stock = config == "rsl_rl"
@@ -405,7 +408,12 @@ def main() -> dict:
   )
   parser.add_argument("--amp-batch-size", type=int, help="windows per discriminator step")
   parser.add_argument("--amp-update-steps", type=int, help="discriminator steps per update")
+  parser.add_argument("--num-mini-batches", type=int, help="PPO mini-batches per epoch")
+  parser.add_argument("--num-learning-epochs", type=int, help="PPO epochs per update")
   args = parser.parse_args()
+  for key in ("num_mini_batches", "num_learning_epochs"):
+    if getattr(args, key) is not None:
+      PPO_OVERRIDES[key] = getattr(args, key)
   for key in ("batch_size", "update_steps"):
     if getattr(args, f"amp_{key}") is not None:
       AMP_OVERRIDES[key] = getattr(args, f"amp_{key}")

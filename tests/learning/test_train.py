@@ -149,6 +149,26 @@ def test_standing_starts_are_a_run_fact(tmp_path, oli_dataset, teacher_run) -> N
   assert resumed.start_state == "data"
 
 
+def test_a_student_starts_where_its_teacher_trained_unless_given(tmp_path, teacher_run) -> None:
+  """A student of a standing-start teacher trained from the data's start states, where that
+  teacher falls (docs/cpu_recipe.md section 7: 181 falls vs 70 from standing), unless the user
+  remembered `--start-state standing`."""
+  import shutil
+
+  from cwi.scripts.train import from_checkpoint_runs
+
+  run = tmp_path / "run"
+  shutil.copytree(teacher_run.run_dir, run)
+  summary = json.loads((run / "summary.json").read_text())
+  summary["options"]["start_state"] = "standing"
+  (run / "summary.json").write_text(json.dumps(summary))
+  teacher = str(run / teacher_run.checkpoint.name)
+  student = from_checkpoint_runs(TrainOptions(stage="student", teacher=teacher))
+  assert student.start_state == "standing"
+  given = from_checkpoint_runs(TrainOptions(stage="student", teacher=teacher, start_state="data"))
+  assert given.start_state == "data"
+
+
 def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) -> None:
   import shutil
 
@@ -172,18 +192,27 @@ def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) 
   assert default["algorithm"]["amp"]["batch_size"] == CPU_AMP_BATCH_SIZE
   assert agent_cfg(TrainOptions(device="cuda:0"))["algorithm"]["amp"]["batch_size"] == 4096
   assert agent_cfg(TrainOptions(amp_batch_size=64))["algorithm"]["amp"]["batch_size"] == 64
+  assert default["algorithm"]["amp"]["grad_penalty_weight"] == 10.0
+  gp = agent_cfg(TrainOptions(amp_grad_penalty=100.0))["algorithm"]["amp"]
+  assert gp["grad_penalty_weight"] == 100.0
   # A resume keeps the run's learner options unless given others.
   run = tmp_path / "run"
   shutil.copytree(teacher_run.run_dir, run)
   summary = json.loads((run / "summary.json").read_text())
   summary["options"].update(
-    init_std=0.3, learning_rate=1e-4, lr_schedule="fixed", entropy_coef=0.0, reference_bc=1.0
+    init_std=0.3,
+    learning_rate=1e-4,
+    lr_schedule="fixed",
+    entropy_coef=0.0,
+    reference_bc=1.0,
+    amp_grad_penalty=50.0,
   )
   (run / "summary.json").write_text(json.dumps(summary))
   checkpoint = str(run / teacher_run.checkpoint.name)
   resumed = from_checkpoint_runs(TrainOptions(resume=checkpoint))
   settings = (resumed.init_std, resumed.learning_rate, resumed.lr_schedule, resumed.entropy_coef)
   assert settings == (0.3, 1e-4, "fixed", 0.0) and resumed.reference_bc == 1.0
+  assert resumed.amp_grad_penalty == 50.0
   # A curriculum's next stage turns the reference BC off by giving 0.
   assert from_checkpoint_runs(TrainOptions(resume=checkpoint, reference_bc=0.0)).reference_bc == 0
   assert (
@@ -191,7 +220,9 @@ def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) 
   )
 
 
-@pytest.mark.parametrize("flag", ["--init-std", "--learning-rate", "--amp-batch-size"])
+@pytest.mark.parametrize(
+  "flag", ["--init-std", "--learning-rate", "--amp-batch-size", "--amp-grad-penalty"]
+)
 @pytest.mark.parametrize("value", ["0", "-1", "nan"])
 def test_learner_options_must_be_positive(flag, value, capsys) -> None:
   if flag == "--amp-batch-size" and value == "nan":

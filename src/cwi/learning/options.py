@@ -68,9 +68,9 @@ class TrainOptions:
   """How training episodes start: data (the paper's: legs and base from an M_l frame, arms from the
   M_u frame) or standing (mjlab's reset: the nominal standing pose at the env origin, and no
   upper_far termination, since the arms then start away from their reference). Left out: the
-  `--resume` run's, else data. standing is a first curriculum stage for small budgets, and giving
-  data to `--resume` a standing run is the next one (docs/cpu_recipe.md); `cwi eval` starts from
-  the data either way."""
+  `--resume` run's, else the `--teacher` run's (a student), else data. standing is a first
+  curriculum stage for small budgets, and giving data to `--resume` a standing run is the next
+  one (docs/cpu_recipe.md); `cwi eval` starts from the data either way."""
   randomization: bool = True
   init_std: float | None = None
   """The actor's initial action std (action units). Left out: the `--resume` run's, else the
@@ -85,6 +85,11 @@ class TrainOptions:
   """Expert and policy windows per discriminator step. Left out: the `--resume` run's, else the
   task's (4096) on a GPU and `CPU_AMP_BATCH_SIZE` on the CPU, where the discriminator update at
   4096 took 63 % of the learner's time (benchmarks/learner.py, docs/cpu_recipe.md section 6)."""
+  amp_grad_penalty: float | None = None
+  """w_gp of the discriminators' loss (Eq. 4; the paper gives no value). Left out: the `--resume`
+  run's, else the task's (10, AMP's). At 10 both discriminators of the CPU recipe's teacher sat
+  at D = +-0.95 (style reward about 0.05) for 335 iterations; 100 brought them to +-0.75 (style
+  reward 0.15-0.19) in 10 (docs/cpu_recipe.md section 10)."""
   lr_schedule: LrSchedule | None = None
   """adaptive (rsl_rl's KL rule, floor 1e-5) or fixed. Left out: the `--resume` run's, else the
   task's (adaptive). With a small init_std the adaptive rule sits at its floor (docs/cpu_recipe.md

@@ -129,6 +129,7 @@ LEARNER_SETTINGS: dict[str, tuple[tuple[str, ...], type]] = {
   "lr_schedule": (("algorithm", "schedule"), str),
   "entropy_coef": (("algorithm", "entropy_coef"), float),
   "amp_batch_size": (("algorithm", "amp", "batch_size"), int),
+  "amp_grad_penalty": (("algorithm", "amp", "grad_penalty_weight"), float),
   "reference_bc": (("algorithm", "reference_bc"), float),
 }
 """Each learner option of `TrainOptions` -> its place in the runner's dict cfg and its type: where
@@ -149,6 +150,9 @@ settings); a given one wins (a curriculum step, another machine's size)."""
 TEACHER_FIXES = ("robot", "method", "dataset", "amp")
 """What a `--teacher` checkpoint's run fixes for its student (robot and data: the student acts on
 the teacher's body and is rewarded by its discriminators; method and AMP mode: its stage)."""
+TEACHER_DEFAULTS = ("start_state",)
+"""What a `--teacher` run gives its student's options left out (and not taken from `--resume`):
+the start states the teacher learnt to act from, where its actions are worth imitating."""
 
 
 def given(options: TrainOptions, name: str) -> bool:
@@ -211,6 +215,11 @@ def from_checkpoint_runs(options: TrainOptions) -> TrainOptions:
           "teacher run (`cwi train teacher`)"
         )
       options = take_from_run(options, run, "--teacher", TEACHER_FIXES)
+      recorded = run.options
+      options = replace(
+        options,
+        **{k: recorded[k] for k in TEACHER_DEFAULTS if not given(options, k) and k in recorded},
+      )
   return options
 
 
@@ -274,7 +283,7 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
 
   if options.num_envs < 1 or options.max_iterations < 1:
     raise ValueError("num_envs and max_iterations must be at least 1")
-  positive = ("init_std", "learning_rate", "amp_batch_size")
+  positive = ("init_std", "learning_rate", "amp_batch_size", "amp_grad_penalty")
   for name in (*positive, "entropy_coef", "reference_bc"):
     value = getattr(options, name)
     if value is not None and not (
