@@ -212,6 +212,23 @@ def test_ctrl_c_saves_a_last_checkpoint_and_exits_130(tmp_path, capsys, monkeypa
   assert summary["checkpoint"] == str(run / "model_1.pt")
 
 
+def test_ctrl_c_on_another_rank_names_rank_0_as_the_writer(
+  tmp_path, capsys, monkeypatch, oli_dataset
+):
+  """Under torchrun every rank got Ctrl-C, and rank 1 said "no checkpoint was written; run
+  /tmp/cwi-..." (its removed scratch folder) beside rank 0's saved checkpoint."""
+  from cwi.learning.distributed import Ranks
+
+  monkeypatch.setattr("cwi.scripts.train.ranks_from_env", lambda: Ranks(2, 1, 1))
+  monkeypatch.setattr("tempfile.tempdir", str(tmp_path / "scratch"))
+  (tmp_path / "scratch").mkdir()
+  _stop_third_update(monkeypatch, KeyboardInterrupt())
+  assert main(_small(tmp_path, oli_dataset)) == 130
+  err = _one_line_error(capsys)
+  assert err == "interrupted: training interrupted on rank 1 (rank 0 saves the run)"
+  assert not list((tmp_path / "scratch").iterdir()) and not (tmp_path / "logs").exists()
+
+
 def test_a_nan_stop_has_its_own_exit_code(tmp_path, capsys, monkeypatch, oli_dataset) -> None:
   _stop_third_update(monkeypatch, FloatingPointError("non-finite loss at update 2"))
   assert main(_small(tmp_path, oli_dataset)) == 3

@@ -369,6 +369,9 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
     write_json(run_dir / SUMMARY_FILE, summary)
   else:
     shutil.rmtree(run_dir, ignore_errors=True)
+  if isinstance(stopped, KeyboardInterrupt) and rank != 0:
+    # Its scratch folder is gone; rank 0 says where the checkpoint is.
+    raise TrainingInterrupted(f"training interrupted on rank {rank} (rank 0 saves the run)", None)
   if isinstance(stopped, KeyboardInterrupt):
     saved = checkpoint if checkpoint.is_file() else None
     where = f"last checkpoint {saved}" if saved else "no checkpoint was written"
