@@ -183,6 +183,14 @@ def take_from_run(options: TrainOptions, run: TrainedRun, what: str, names: tupl
   return replace(options, **{k: v for k, v in changes.items() if k in known})
 
 
+def defaults_from_run(options: TrainOptions, run: TrainedRun, names: tuple[str, ...]):
+  """`options` with each of `names` left at its default set to `run`'s value, if it has one."""
+  recorded = run.options
+  return replace(
+    options, **{k: recorded[k] for k in names if not given(options, k) and k in recorded}
+  )
+
+
 def _same_option(name: str, ours: object, theirs: object) -> bool:
   if name == "dataset" and ours and theirs:
     return Path(str(ours)).resolve() == Path(str(theirs)).resolve()
@@ -196,11 +204,7 @@ def from_checkpoint_runs(options: TrainOptions) -> TrainOptions:
     run = _open_run("--resume", options.resume)
     if run.summary is not None:
       options = take_from_run(options, run, "--resume", RUN_FIXES)
-      recorded = run.options
-      options = replace(
-        options,
-        **{k: recorded[k] for k in RUN_DEFAULTS if not given(options, k) and k in recorded},
-      )
+      options = defaults_from_run(options, run, RUN_DEFAULTS)
       if run.task != task_of(options):
         raise ValueError(
           f"--resume {printable(options.resume, 400)}: a checkpoint of {run.task}, this run "
@@ -215,11 +219,7 @@ def from_checkpoint_runs(options: TrainOptions) -> TrainOptions:
           "teacher run (`cwi train teacher`)"
         )
       options = take_from_run(options, run, "--teacher", TEACHER_FIXES)
-      recorded = run.options
-      options = replace(
-        options,
-        **{k: recorded[k] for k in TEACHER_DEFAULTS if not given(options, k) and k in recorded},
-      )
+      options = defaults_from_run(options, run, TEACHER_DEFAULTS)
   return options
 
 
