@@ -19,6 +19,18 @@ def _options(tmp_path, dataset, **kw) -> TrainOptions:
   return small_run(tmp_path / "logs", dataset, **kw)
 
 
+def _copy_with_options(tmp_path, teacher_run, **recorded) -> str:
+  """A copy of the teacher run whose summary records `recorded` as its options; its checkpoint."""
+  import shutil
+
+  run = tmp_path / "run"
+  shutil.copytree(teacher_run.run_dir, run)
+  summary = json.loads((run / "summary.json").read_text())
+  summary["options"].update(recorded)
+  (run / "summary.json").write_text(json.dumps(summary))
+  return str(run / teacher_run.checkpoint.name)
+
+
 @pytest.fixture(scope="module")
 def teacher_run(oli_teacher_run):
   return oli_teacher_run
@@ -128,8 +140,6 @@ def test_each_ablation_trains(tmp_path, oli_dataset, name, stage) -> None:
 
 
 def test_standing_starts_are_a_run_fact(tmp_path, oli_dataset, teacher_run) -> None:
-  import shutil
-
   from cwi.scripts.train import from_checkpoint_runs, training_env_cfg
 
   standing = training_env_cfg(TrainOptions(dataset=str(oli_dataset), start_state="standing"))
@@ -138,12 +148,7 @@ def test_standing_starts_are_a_run_fact(tmp_path, oli_dataset, teacher_run) -> N
   data = training_env_cfg(TrainOptions(dataset=str(oli_dataset), start_state="data"))
   assert data.commands["upper"].reset is not None and "upper_far" in data.terminations  # type: ignore[attr-defined]
   # A resume keeps the run's start states unless it is given others (the curriculum's next stage).
-  run = tmp_path / "run"
-  shutil.copytree(teacher_run.run_dir, run)
-  summary = json.loads((run / "summary.json").read_text())
-  summary["options"]["start_state"] = "standing"
-  (run / "summary.json").write_text(json.dumps(summary))
-  checkpoint = str(run / teacher_run.checkpoint.name)
+  checkpoint = _copy_with_options(tmp_path, teacher_run, start_state="standing")
   assert from_checkpoint_runs(TrainOptions(resume=checkpoint)).start_state == "standing"
   resumed = from_checkpoint_runs(TrainOptions(resume=checkpoint, start_state="data"))
   assert resumed.start_state == "data"
@@ -151,18 +156,12 @@ def test_standing_starts_are_a_run_fact(tmp_path, oli_dataset, teacher_run) -> N
 
 def test_a_student_starts_where_its_teacher_trained_unless_given(tmp_path, teacher_run) -> None:
   """A student of a standing-start teacher trained from the data's start states, where that
-  teacher falls (docs/cpu_recipe.md section 7: 181 falls vs 70 from standing), unless the user
+  teacher falls (docs/cpu_recipe.md section 9: 181 falls vs 70 from standing), unless the user
   remembered `--start-state standing`."""
-  import shutil
 
   from cwi.scripts.train import from_checkpoint_runs
 
-  run = tmp_path / "run"
-  shutil.copytree(teacher_run.run_dir, run)
-  summary = json.loads((run / "summary.json").read_text())
-  summary["options"]["start_state"] = "standing"
-  (run / "summary.json").write_text(json.dumps(summary))
-  teacher = str(run / teacher_run.checkpoint.name)
+  teacher = _copy_with_options(tmp_path, teacher_run, start_state="standing")
   student = from_checkpoint_runs(TrainOptions(stage="student", teacher=teacher))
   assert student.start_state == "standing"
   given = from_checkpoint_runs(TrainOptions(stage="student", teacher=teacher, start_state="data"))
@@ -170,8 +169,6 @@ def test_a_student_starts_where_its_teacher_trained_unless_given(tmp_path, teach
 
 
 def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) -> None:
-  import shutil
-
   from cwi.scripts.train import agent_cfg, from_checkpoint_runs
 
   cfg = agent_cfg(
@@ -196,10 +193,9 @@ def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) 
   gp = agent_cfg(TrainOptions(amp_grad_penalty=100.0))["algorithm"]["amp"]
   assert gp["grad_penalty_weight"] == 100.0
   # A resume keeps the run's learner options unless given others.
-  run = tmp_path / "run"
-  shutil.copytree(teacher_run.run_dir, run)
-  summary = json.loads((run / "summary.json").read_text())
-  summary["options"].update(
+  checkpoint = _copy_with_options(
+    tmp_path,
+    teacher_run,
     init_std=0.3,
     learning_rate=1e-4,
     lr_schedule="fixed",
@@ -207,8 +203,6 @@ def test_learner_options_reach_the_cfg_and_are_run_facts(tmp_path, teacher_run) 
     reference_bc=1.0,
     amp_grad_penalty=50.0,
   )
-  (run / "summary.json").write_text(json.dumps(summary))
-  checkpoint = str(run / teacher_run.checkpoint.name)
   resumed = from_checkpoint_runs(TrainOptions(resume=checkpoint))
   settings = (resumed.init_std, resumed.learning_rate, resumed.lr_schedule, resumed.entropy_coef)
   assert settings == (0.3, 1e-4, "fixed", 0.0) and resumed.reference_bc == 1.0
@@ -251,16 +245,10 @@ def test_reference_bc_is_the_teachers() -> None:
 def test_resume_keeps_the_runs_size_unless_given(tmp_path, teacher_run) -> None:
   """A `--resume` without `--num-envs` trained 4096 envs on the CPU instead of the run's 256 (16x
   slower per iteration, and not the run it continues)."""
-  import shutil
 
   from cwi.scripts.train import from_checkpoint_runs
 
-  run = tmp_path / "run"
-  shutil.copytree(teacher_run.run_dir, run)
-  summary = json.loads((run / "summary.json").read_text())
-  summary["options"].update(num_envs=256, num_steps_per_env=32)
-  (run / "summary.json").write_text(json.dumps(summary))
-  checkpoint = str(run / teacher_run.checkpoint.name)
+  checkpoint = _copy_with_options(tmp_path, teacher_run, num_envs=256, num_steps_per_env=32)
   resumed = from_checkpoint_runs(TrainOptions(resume=checkpoint))
   assert (resumed.num_envs, resumed.num_steps_per_env) == (256, 32)
   given = from_checkpoint_runs(TrainOptions(resume=checkpoint, num_envs=64, num_steps_per_env=16))

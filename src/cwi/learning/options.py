@@ -87,9 +87,10 @@ class TrainOptions:
   4096 took 63 % of the learner's time (benchmarks/learner.py, docs/cpu_recipe.md section 6)."""
   amp_grad_penalty: float | None = None
   """w_gp of the discriminators' loss (Eq. 4; the paper gives no value). Left out: the `--resume`
-  run's, else the task's (10, AMP's). At 10 both discriminators of the CPU recipe's teacher sat
-  at D = +-0.95 (style reward about 0.05) for 335 iterations; 100 brought them to +-0.75 (style
-  reward 0.15-0.19) in 10 (docs/cpu_recipe.md section 10)."""
+  run's, else the task's (10, AMP's). On the CPU recipe's teacher, 10 kept both discriminators at
+  D = +-0.95 (style reward about 0.05); 100 brought them to +-0.75-0.8 (style reward 0.19-0.22),
+  but in 270 iterations moved neither the stance nor the falls more than 10 did
+  (docs/cpu_recipe.md section 10)."""
   lr_schedule: LrSchedule | None = None
   """adaptive (rsl_rl's KL rule, floor 1e-5) or fixed. Left out: the `--resume` run's, else the
   task's (adaptive). With a small init_std the adaptive rule sits at its floor (docs/cpu_recipe.md
