@@ -131,9 +131,8 @@ def main() -> None:
   width = len(names)
   result: dict = {"checkpoint": args.checkpoint, "start_state": args.start_state}
   for name, disc in amp.discriminators.items():
-    rows = squat_all if name == "squat" else ~squat_all
-    if name not in ("walk", "squat"):  # the single ablation's pooled D sees every window
-      rows = torch.ones_like(squat_all)
+    # D_squat scores zero-velocity goals, D_walk the others, the single ablation's D all.
+    rows = {"squat": squat_all, "walk": ~squat_all}.get(name, torch.ones_like(squat_all))
     policy = policy_all[rows]
     if len(policy) < 20:
       result[name] = {"windows": len(policy)}
