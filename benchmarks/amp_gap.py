@@ -32,20 +32,6 @@ from dataclasses import replace
 import torch
 
 
-def group_slices(shapes: dict[str, tuple[int, ...]]) -> dict[str, slice]:
-  """Each feature group's columns in one stacked frame (`cwi.features.stack_features` order)."""
-  from math import prod
-
-  from cwi.features import LOWER_STATE_FEATURES
-
-  out, start = {}, 0
-  for name in LOWER_STATE_FEATURES:
-    width = prod(shapes[name])
-    out[name] = slice(start, start + width)
-    start += width
-  return out
-
-
 def input_names(shapes: dict[str, tuple[int, ...]], joints, bodies) -> list[str]:
   """A readable name for each column of one stacked frame."""
   from cwi.features import LOWER_STATE_FEATURES
@@ -126,7 +112,7 @@ def main() -> None:
 
   layout = LowerLayout.from_spec(get_robot(options.robot))
   shapes = layout.feature_shapes()
-  slices = group_slices(shapes)
+  slices = layout.stacked_slices()
   names = input_names(shapes, layout.joints, layout.key_bodies)
   width = len(names)
   result: dict = {"checkpoint": args.checkpoint, "start_state": args.start_state}

@@ -255,6 +255,17 @@ class LowerLayout:
       "base_lin_vel_z": (1,),
     }
 
+  def stacked_slices(self) -> dict[str, slice]:
+    """Where each AMP feature sits in one stacked frame (`LOWER_STATE_FEATURES` order, the
+    discriminator input; the reset-only features are not in it)."""
+    shapes = self.feature_shapes()
+    out, offset = {}, 0
+    for name in LOWER_STATE_FEATURES:
+      size = math.prod(shapes[name])
+      out[name] = slice(offset, offset + size)
+      offset += size
+    return out
+
 
 def lower_features(clip: RobotClip, layout: LowerLayout) -> dict[str, np.ndarray]:
   """m_l of every frame of a clip, float64, heading frame: `cwi.features.lower_body_state`, the
@@ -376,12 +387,8 @@ def build_lower_library(
     except BaseException:
       writer.close()
       raise
-    # The stacked layout is the discriminator input only: the reset features are not in it.
-    offset, layout_slices = 0, {}
-    for name in LOWER_STATE_FEATURES:
-      size = int(np.prod(shapes[name]))
-      layout_slices[name] = [offset, offset + size]
-      offset += size
+    stacked = layout.stacked_slices()
+    layout_slices = {name: [cols.start, cols.stop] for name, cols in stacked.items()}
     manifest = writer.finish(
       {
         "format": LOWER_FORMAT,
@@ -395,7 +402,7 @@ def build_lower_library(
         "frame": "heading: yaw-only frame at the base origin",
         "rotation": "6d: first then second column of Rz(yaw)^T R (link or base)",
         "stacked_layout": layout_slices,
-        "stacked_size": offset,
+        "stacked_size": max(cols.stop for cols in stacked.values()),
         "amp_window": AMP_WINDOW,
         "clips": entries,
       }

@@ -183,7 +183,9 @@ def take_from_run(options: TrainOptions, run: TrainedRun, what: str, names: tupl
   return replace(options, **{k: v for k, v in changes.items() if k in known})
 
 
-def defaults_from_run(options: TrainOptions, run: TrainedRun, names: tuple[str, ...]):
+def defaults_from_run(
+  options: TrainOptions, run: TrainedRun, names: tuple[str, ...]
+) -> TrainOptions:
   """`options` with each of `names` left at its default set to `run`'s value, if it has one."""
   recorded = run.options
   return replace(
