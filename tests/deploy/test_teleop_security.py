@@ -7,6 +7,7 @@ from __future__ import annotations
 import datetime
 import json
 import shutil
+import socket
 import ssl
 import subprocess
 import time
@@ -93,11 +94,6 @@ def wait_for(predicate, timeout: float = 3.0) -> None:
     time.sleep(0.005)
 
 
-OPEN_TIMEOUT_S = 60.0
-"""A TLS WebSocket handshake on a loaded 2-core CI machine took over websockets' default 10 s once
-(the same test passes in 1.5 s alone): the tests check the rules, not the handshake's speed."""
-
-
 def get(url: str, context: ssl.SSLContext | None = None, cookie: str = ""):
   """(status, headers, body) of a GET, HTTP errors included."""
   request = urllib.request.Request(url, headers={"Cookie": cookie} if cookie else {})
@@ -124,7 +120,7 @@ def test_off_loopback_needs_tls_or_the_loud_opt_out(config, cert):
   ) as server:
     assert server.url.startswith("https://") and server.ws_url.startswith("wss://")
     assert server.warning == ""
-    with connect(server.ws_url, ssl=client_context(cert[0]), open_timeout=OPEN_TIMEOUT_S) as ws:
+    with connect(server.ws_url, ssl=client_context(cert[0])) as ws:
       ws.send(json.dumps(scripted_message(time.monotonic())))
       wait_for(lambda: server.counters["received"] == 1)
   # Loopback stays plain http with no flags at all (the newcomer's default).
@@ -132,6 +128,26 @@ def test_off_loopback_needs_tls_or_the_loud_opt_out(config, cert):
     assert server.url.startswith("http://localhost:") and server.warning == ""
   with pytest.raises(ValueError, match="both --certfile and --keyfile"):
     TeleopServer(config, port=0, certfile=str(cert[0]))
+
+
+def test_the_server_sends_no_tls_session_tickets(config, cert):
+  """A TLS 1.3 server sends its session tickets after the handshake; a client that reads its
+  socket in one thread while another writes the upgrade request (websockets' sync client, any
+  threaded bridge script) can then lose that request and wait forever: 2 hangs in 100 connects
+  on a loaded 2-core machine, 0 in 200 without tickets. One long-lived client gains nothing
+  from resuming a session, so the server issues none."""
+  context = client_context(cert[0])
+  context.minimum_version = ssl.TLSVersion.TLSv1_3
+  with (
+    TeleopServer(
+      config, host="0.0.0.0", port=0, token=TOKEN, certfile=str(cert[0]), keyfile=str(cert[1])
+    ) as server,
+    socket.create_connection(("127.0.0.1", server.port), timeout=5) as raw,
+    context.wrap_socket(raw) as tls,
+  ):
+    tls.sendall(f"GET /?token={TOKEN} HTTP/1.1\r\nHost: localhost\r\n\r\n".encode())
+    assert tls.recv(64).startswith(b"HTTP/1.1 200")  # the tickets, if any, came before this
+    assert tls.session is not None and not tls.session.has_ticket
 
 
 def test_the_page_needs_the_token_then_a_cookie_carries_it(config, cert):
@@ -160,9 +176,7 @@ def test_the_page_needs_the_token_then_a_cookie_carries_it(config, cert):
     assert get(f"{base}/", context, cookie=f"{PAGE_COOKIE}=forged")[0] == 403
     ws_base = f"wss://127.0.0.1:{server.port}/ws"
     cookie_header = {"Cookie": session}
-    with connect(
-      ws_base, ssl=context, additional_headers=cookie_header, open_timeout=OPEN_TIMEOUT_S
-    ) as ws:
+    with connect(ws_base, ssl=context, additional_headers=cookie_header) as ws:
       ws.send(json.dumps(scripted_message(time.monotonic())))
       wait_for(lambda: server.counters["received"] == 1)
     with (

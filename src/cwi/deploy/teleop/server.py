@@ -157,6 +157,10 @@ class TeleopServer:
     self._ssl: ssl.SSLContext | None = None
     if certfile is not None:
       self._ssl = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+      # No TLS 1.3 session tickets: sent right after the handshake, they race a threaded
+      # client's first write (websockets' sync client reads in one thread, writes the upgrade in
+      # another) and can hang its handshake; one long-lived client gains nothing from resuming.
+      self._ssl.num_tickets = 0
       try:
         self._ssl.load_cert_chain(certfile, keyfile)
       except (OSError, ssl.SSLError) as error:
