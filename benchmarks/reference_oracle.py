@@ -6,7 +6,9 @@ reference BC's target, `cwi.learning.reference_bc`) against the zero action (the
 the legs at their nominal targets in both. With `--checkpoint CKPT` (a teacher run's): the
 policy's own deterministic actions against its legs with the reference's arms. Per policy: the
 mean of every metric term over the steps after the first `--settle` ones, the mean
-|q_u - q_u^ref|, and the falls.
+|q_u - q_u^ref|, and the falls: in all, split by the loco goal the env had when it fell (zero
+velocity, whose data starts come from the squat library, or moving, from the walk library), and
+those in an episode's first second (the start state's falls).
 
   python benchmarks/reference_oracle.py --dataset oli_dataset --num-envs 16 --steps 200
   python benchmarks/reference_oracle.py --checkpoint recipes/oli_cpu/teacher2/model_222.pt \
@@ -40,6 +42,7 @@ def main() -> None:
 
   from mjlab.rl import RslRlVecEnvWrapper
 
+  from cwi.env.commands import LOCO_COMMAND
   from cwi.env.grouped import CwiRlEnv
   from cwi.env.mdp.quantities import upper_reference
   from cwi.learning.options import TrainOptions
@@ -67,7 +70,9 @@ def main() -> None:
     upper_ids = env.action_manager.get_term(ACTION_TERM).target_ids[reference.dims]
     metrics = env.metrics_manager
     sums = torch.zeros(len(metrics.active_terms))
-    joint_error, counted, falls = 0.0, 0, 0
+    joint_error, counted = 0.0, 0
+    falls = {"falls": 0, "falls_zero_velocity_goal": 0, "falls_moving_goal": 0, "falls_first_1s": 0}
+    first_second = round(1.0 / env.step_dt)
     obs = wrapped.get_observations()
     with torch.inference_mode():
       for step in range(args.steps):
@@ -78,8 +83,15 @@ def main() -> None:
             actions[:, reference.dims] = target[:, reference.dims]
         else:
           actions = target if name == "reference" else torch.zeros_like(target)
+        # Read before the step: an env that falls is reset inside it.
+        zero_velocity = env.command_manager.get_term(LOCO_COMMAND).zero_velocity.clone()
+        early = env.episode_length_buf < first_second
         obs, _, _, _ = wrapped.step(actions)
-        falls += int(env.termination_manager.get_term("fall").sum())
+        fell = env.termination_manager.get_term("fall")
+        falls["falls"] += int(fell.sum())
+        falls["falls_zero_velocity_goal"] += int((fell & zero_velocity).sum())
+        falls["falls_moving_goal"] += int((fell & ~zero_velocity).sum())
+        falls["falls_first_1s"] += int((fell & early).sum())
         if step >= args.settle:
           # The metric terms' values of this step (mjlab averages them per episode for the logs).
           sums += metrics._step_values.mean(dim=0).cpu()
@@ -91,7 +103,7 @@ def main() -> None:
       term: round(float(v) / counted, 4) for term, v in zip(metrics.active_terms, sums, strict=True)
     }
     result[name] = {**means, "upper_joint_error_rad": round(joint_error / counted, 4)}
-    result[name]["falls"] = falls
+    result[name].update(falls)
   print(json.dumps({**vars(args), "dataset": options.dataset, **result}))
 
 
