@@ -101,3 +101,25 @@ def test_height_kernel_scale_is_a_named_parameter_of_the_task() -> None:
 
   term = make_env_cfg("oli", "teacher", num_envs=1).rewards["base_height"]
   assert term.params["sigma"] == BASE_HEIGHT_SIGMA_M
+
+
+def test_velocity_kernel_scales_are_named_parameters_of_the_task() -> None:
+  # The paper's exp(-|v - v_cmd|^2) and exp(-(w - w_cmd)^2) are sigma = 1 (m/s, rad/s); mjlab's
+  # velocity task uses 0.5 m/s and sqrt(0.5) rad/s. Both scales are parameters of the kernels and
+  # of the task's reward terms.
+  from cwi.env.rewards import ANG_VEL_SIGMA_RADPS, LIN_VEL_SIGMA_MPS
+  from cwi.tasks.env_cfg import make_env_cfg
+
+  v, cmd = torch.tensor([[0.5, 0.0]]), torch.tensor([[0.0, 0.0]])
+  assert torch.isclose(lin_vel_xy_reward(v, cmd, sigma=0.5), torch.tensor(math.exp(-1.0)))
+  assert torch.isclose(
+    lin_vel_xy_reward(v, cmd), torch.tensor(math.exp(-0.25 / LIN_VEL_SIGMA_MPS**2))
+  )
+  w, w_cmd = torch.tensor([0.6]), torch.tensor([0.0])
+  assert torch.isclose(ang_vel_z_reward(w, w_cmd, sigma=0.5), torch.tensor(math.exp(-1.44)))
+  assert torch.isclose(
+    ang_vel_z_reward(w, w_cmd), torch.tensor(math.exp(-0.36 / ANG_VEL_SIGMA_RADPS**2))
+  )
+  rewards = make_env_cfg("oli", "teacher", num_envs=1).rewards
+  assert rewards["lin_vel_xy"].params["sigma"] == LIN_VEL_SIGMA_MPS
+  assert rewards["ang_vel_z"].params["sigma"] == ANG_VEL_SIGMA_RADPS

@@ -35,6 +35,12 @@ PAPER_REWARD_TERMS = (
   RewardTermSpec("amp_style", "style", 2.0),
 )
 
+LIN_VEL_SIGMA_MPS = 1.0
+"""sigma_v of exp(-|v_xy - v_xy^cmd|^2 / sigma_v^2). The paper writes the kernel without a scale,
+i.e. 1 m/s: standing still under a 0.5 m/s goal keeps 0.78 of the term (mjlab's velocity task
+uses 0.5 m/s, where it keeps 0.37)."""
+ANG_VEL_SIGMA_RADPS = 1.0
+"""sigma_w of exp(-(w_z - w_z^cmd)^2 / sigma_w^2): the paper's 1 rad/s (mjlab's: sqrt(0.5))."""
 UPPER_DOF_SIGMA_RAD = 1.0
 """sigma_q (the paper gives no value): over the 17 stacked upper joints, 0.2 rad on each gives
 exp(-0.68) = 0.51."""
@@ -57,14 +63,19 @@ def squared_error_kernel(error_sq: torch.Tensor, sigma: float = 1.0) -> torch.Te
   return torch.exp(-error_sq / sigma**2)
 
 
-def lin_vel_xy_reward(lin_vel_xy: torch.Tensor, command_xy: torch.Tensor) -> torch.Tensor:
-  """exp(-|v_xy - v_xy^cmd|^2); (N, 2) planar velocities in the heading frame (as g_l and M_l)."""
-  return squared_error_kernel(torch.sum((lin_vel_xy - command_xy) ** 2, dim=-1))
+def lin_vel_xy_reward(
+  lin_vel_xy: torch.Tensor, command_xy: torch.Tensor, sigma: float = LIN_VEL_SIGMA_MPS
+) -> torch.Tensor:
+  """exp(-|v_xy - v_xy^cmd|^2 / sigma_v^2); (N, 2) planar velocities in the heading frame (as g_l
+  and M_l)."""
+  return squared_error_kernel(torch.sum((lin_vel_xy - command_xy) ** 2, dim=-1), sigma)
 
 
-def ang_vel_z_reward(yaw_rate: torch.Tensor, command_yaw_rate: torch.Tensor) -> torch.Tensor:
-  """exp(-(w_z - w_z^cmd)^2); (N,)."""
-  return squared_error_kernel((yaw_rate - command_yaw_rate) ** 2)
+def ang_vel_z_reward(
+  yaw_rate: torch.Tensor, command_yaw_rate: torch.Tensor, sigma: float = ANG_VEL_SIGMA_RADPS
+) -> torch.Tensor:
+  """exp(-(w_z - w_z^cmd)^2 / sigma_w^2); (N,)."""
+  return squared_error_kernel((yaw_rate - command_yaw_rate) ** 2, sigma)
 
 
 def base_height_reward(

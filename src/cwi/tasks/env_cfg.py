@@ -41,7 +41,9 @@ from cwi.env.commands import (
 from cwi.env.grouped import GroupedRewardTermCfg
 from cwi.env.randomization import PRIVILEGED_PHYSICS_TERMS, RandomizationCfg, apply_randomization
 from cwi.env.rewards import (
+  ANG_VEL_SIGMA_RADPS,
   BASE_HEIGHT_SIGMA_M,
+  LIN_VEL_SIGMA_MPS,
   PAPER_REWARD_TERMS,
   TRI_KEYPOINT_SIGMA_M,
   UPPER_DOF_SIGMA_RAD,
@@ -263,10 +265,16 @@ def _rewards(spec: RobotSpec) -> dict[str, RewardTermCfg]:
   terms: dict[str, RewardTermCfg] = {
     # loco
     "lin_vel_xy": GroupedRewardTermCfg(
-      func=mdp.lin_vel_xy_term, weight=w["lin_vel_xy"], group=g["lin_vel_xy"]
+      func=mdp.lin_vel_xy_term,
+      weight=w["lin_vel_xy"],
+      params={"sigma": LIN_VEL_SIGMA_MPS},
+      group=g["lin_vel_xy"],
     ),
     "ang_vel_z": GroupedRewardTermCfg(
-      func=mdp.ang_vel_z_term, weight=w["ang_vel_z"], group=g["ang_vel_z"]
+      func=mdp.ang_vel_z_term,
+      weight=w["ang_vel_z"],
+      params={"sigma": ANG_VEL_SIGMA_RADPS},
+      group=g["ang_vel_z"],
     ),
     "base_height": GroupedRewardTermCfg(
       func=mdp.base_height_term,

@@ -28,14 +28,20 @@ if TYPE_CHECKING:
   from mjlab.envs import ManagerBasedRlEnv
 
 
-def lin_vel_xy_term(env: ManagerBasedRlEnv) -> torch.Tensor:
+def lin_vel_xy_term(
+  env: ManagerBasedRlEnv, sigma: float = cwi_rewards.LIN_VEL_SIGMA_MPS
+) -> torch.Tensor:
   goal = command_tensor(env, LOCO_COMMAND)
-  return cwi_rewards.lin_vel_xy_reward(heading_frame_lin_vel_xy(robot_of(env)), goal[:, :2])
+  v_xy = heading_frame_lin_vel_xy(robot_of(env))
+  return cwi_rewards.lin_vel_xy_reward(v_xy, goal[:, :2], sigma)
 
 
-def ang_vel_z_term(env: ManagerBasedRlEnv) -> torch.Tensor:
+def ang_vel_z_term(
+  env: ManagerBasedRlEnv, sigma: float = cwi_rewards.ANG_VEL_SIGMA_RADPS
+) -> torch.Tensor:
   goal = command_tensor(env, LOCO_COMMAND)
-  return cwi_rewards.ang_vel_z_reward(robot_of(env).data.root_link_ang_vel_w[:, 2], goal[:, 2])
+  yaw_rate = robot_of(env).data.root_link_ang_vel_w[:, 2]
+  return cwi_rewards.ang_vel_z_reward(yaw_rate, goal[:, 2], sigma)
 
 
 def base_height_term(
