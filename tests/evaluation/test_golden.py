@@ -28,6 +28,7 @@ GOLDEN_METRICS = {
   "h_err_mm": 488.31467628479004,
   "q_ddot_p95": 67.57468730211247,
   "d_dtw": None,
+  "alive_s": 0.4,
 }
 GOLDEN_CI95 = {
   "SR": [100.0, 100.0],
@@ -40,6 +41,7 @@ GOLDEN_CI95 = {
   "h_err_mm": [251.24377980828285, 664.0757098793983],
   "q_ddot_p95": [58.811306953430176, 71.4611634612083],
   "d_dtw": None,
+  "alive_s": [0.4, 0.4],
 }
 EPISODE_S = 0.4
 """Short enough that the untrained robot has not fallen: a falling robot's rollout is chaotic, and

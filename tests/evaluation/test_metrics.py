@@ -96,6 +96,15 @@ def test_success_rate_counts_each_episode_once():
   assert metrics.success_rate(ids, alive, fell, err) == pytest.approx(25.0)
 
 
+def test_alive_time_is_the_mean_time_each_episode_stayed_up():
+  # Episodes 0-3 of `_sr_rollout` are alive 3, 3, 4 and 5 steps: a fall at step 2 of episode 0
+  # still counts that step, as the protocol masks the steps after an episode ends.
+  ids, alive, _, _ = _sr_rollout()
+  assert metrics.alive_time_s(ids, alive, dt=0.5) == pytest.approx(0.5 * (3 + 3 + 4 + 5) / 4)
+  z = np.zeros((3, 2), bool)
+  assert math.isnan(metrics.alive_time_s(np.zeros((3, 2), int), z, dt=0.5))
+
+
 def test_success_rate_no_episode_is_nan():
   z = np.zeros((3, 2), bool)
   assert math.isnan(metrics.success_rate(np.zeros((3, 2), int), z, z, np.zeros((3, 2))))
@@ -286,7 +295,9 @@ def test_summarize_keys_and_torch_inputs():
     "omega_err",
     "h_err_mm",
     "q_ddot_p95",
+    "alive_s",
   }
+  assert scores["alive_s"] == pytest.approx(120 * 0.02)
   assert scores["SR"] == 100.0 and scores["p_err_mm"] == pytest.approx(10.0)
   assert scores["v_err"] == pytest.approx(0.1 * math.sqrt(2)) and scores["h_err_mm"] == (
     pytest.approx(20.0)
@@ -455,7 +466,7 @@ def test_the_catalogue_names_every_summary_metric_once() -> None:
   record = _rollout_record(rng)
   summary = metrics.summarize(**record, dt=0.02)
   assert set(summary) <= set(CATALOGUE)
-  assert [n for n, m in CATALOGUE.items() if m.higher_is_better] == ["SR"]
+  assert [n for n, m in CATALOGUE.items() if m.higher_is_better] == ["SR", "alive_s"]
   assert {n for n, m in CATALOGUE.items() if m.locomotion} == {
     "v_err",
     "omega_err",

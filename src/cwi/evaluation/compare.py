@@ -104,7 +104,8 @@ class MethodResult:
 
 
 def higher_is_better(metric: str) -> bool:
-  """SR; every other metric is an error (lower is better). From `cwi.metric_catalogue.CATALOGUE`."""
+  """SR and alive_s; every other metric is an error (lower is better). From
+  `cwi.metric_catalogue.CATALOGUE`."""
   info = CATALOGUE.get(metric)
   return info is not None and info.higher_is_better
 

@@ -139,6 +139,21 @@ def episode_success(
   return out
 
 
+def _alive_steps(alive: Any, episode_id: Any) -> np.ndarray:
+  """(n,) how many alive steps each episode has (episode order of `episode_index`)."""
+  index, n = episode_index(alive, episode_id)
+  return np.bincount(index[index >= 0], minlength=n).astype(np.float64)
+
+
+def alive_time_s(episode_id: Any, alive: Any, dt: float) -> float:
+  """t_alive (s): the mean over episodes of how long each one ran (its alive steps x dt): the
+  protocol's episode length for one that neither fell nor ended otherwise, less for one that
+  did. Where SR is 0 (every episode falls), this still shows how long the policy stays up. NaN if
+  there is no episode."""
+  steps = _alive_steps(alive, episode_id)
+  return dt * float(steps.mean()) if steps.size else math.nan
+
+
 def position_error_mm(pos: Any, ref: Any, alive: Any) -> float:
   """p_err (mm): mean over alive steps and over the bodies of |p - p_ref| (Euclidean, x 1000).
 
@@ -423,7 +438,7 @@ def summarize(
   SR: episode_id, fell, body_pos, ref_body_pos (the per-step mean key-body error); p_err_mm /
   R_err_rad: body_pos / body_rot and references; p_ee_mm / R_ee_rad: the hands; v_err, omega_err,
   h_err_mm: the base quantities and commands; q_ddot_p95: joint_pos and dt (episode_id used when
-  given); d_dtw: lower_joint_pos, episode_id and reference_clips.
+  given); alive_s: episode_id and dt; d_dtw: lower_joint_pos, episode_id and reference_clips.
   """
   out: dict[str, float] = {}
   if (
@@ -448,6 +463,8 @@ def summarize(
       out[key] = fn(value, ref, alive)
   if joint_pos is not None and dt is not None:
     out["q_ddot_p95"] = joint_acceleration_p95(joint_pos, alive, dt, episode_id)
+  if episode_id is not None and dt is not None:
+    out["alive_s"] = alive_time_s(episode_id, alive, dt)
   if lower_joint_pos is not None and episode_id is not None and reference_clips:
     out["d_dtw"] = lower_body_dtw(
       lower_joint_pos, alive, episode_id, reference_clips, dtw_window, dtw_psi
@@ -598,6 +615,8 @@ def episode_statistics(
   if get("joint_pos") is not None and dt is not None:
     samples, step = _joint_acceleration_samples(record["joint_pos"], alive, dt, episode_id)
     out["q_ddot_p95"] = PercentileOverEpisodes(samples, index.reshape(-1)[step], n, 95.0)
+  if dt is not None:
+    out["alive_s"] = RatioOverEpisodes(dt * _alive_steps(alive, episode_id), np.ones(n))
   for key, values in (per_episode or {}).items():
     v = np.asarray(_np(values), dtype=np.float64)
     if v.shape != (n,):
