@@ -270,6 +270,41 @@ def test_kabsch_recovers_a_known_rotation() -> None:
   assert torch.allclose(mdp.rotation_angle(found), angle, atol=1e-4)
 
 
+def test_the_nominal_upper_reference_holds_the_nominal_pose(oli_dataset, exact_cfg):
+  # The legs-first stage: every env's upper reference is q0 with zero velocity, at every step,
+  # and its hand keypoints are those of the robot's own FK at q0 (what the student would see).
+  cfg = exact_cfg("oli", "teacher", oli_dataset, 2)
+  cfg.commands[UPPER_COMMAND].source = "nominal"
+  env = CwiRlEnv(cfg, device="cpu")
+  try:
+    env.reset()
+    upper = _upper(env)
+    first = upper.ref["hand_keypoints"].clone()
+    nominal = SPEC.nominal_pose()
+    q0 = torch.tensor([nominal.get(j, 0.0) for j in SPEC.upper_joints])
+    for _ in range(3):
+      env.step(torch.zeros(2, SPEC.num_actions))
+      assert torch.allclose(upper.ref["joint_pos"], q0.expand(2, -1))
+      assert torch.count_nonzero(upper.ref["joint_vel"]) == 0
+      assert torch.allclose(upper.ref["hand_keypoints"], first)
+    m_u = exact_cfg("oli", "teacher", oli_dataset, 2)
+    m_u_env = CwiRlEnv(m_u, device="cpu")
+    try:
+      m_u_env.reset()
+      assert not torch.allclose(_upper(m_u_env).ref["joint_pos"], q0.expand(2, -1))
+    finally:
+      m_u_env.close()
+  finally:
+    env.close()
+
+
+def test_an_unknown_upper_reference_source_is_named(oli_dataset, exact_cfg):
+  cfg = exact_cfg("oli", "teacher", oli_dataset, 2)
+  cfg.commands[UPPER_COMMAND].source = "arms_up"
+  with pytest.raises(ValueError, match="source must be 'm_u', 'random_joints' or 'nominal'"):
+    CwiRlEnv(cfg, device="cpu")
+
+
 def test_random_joint_targets_reference_is_the_robots_own_kinematics(oli_dataset, exact_cfg):
   # The w/o AMASS-up reference: interpolated random targets within the soft limits, and K_u /
   # hand keypoints that a robot holding those joints reproduces.

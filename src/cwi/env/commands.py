@@ -474,15 +474,19 @@ class UpperReferenceCommand(CommandTerm):
     self.sampler = AdaptiveFrameSampler(self.reference.clip_offsets, fps, device=self.device)
     self.frame = self.sampler.sample(self.num_envs, adaptive=False)
     self.random_targets: RandomUpperTargets | None = None
-    if cfg.source == "random_joints":
-      from cwi.env.random_reference import RandomUpperTargets
+    if cfg.source not in ("m_u", "random_joints", "nominal"):
+      raise ValueError(
+        "UpperReferenceCommandCfg.source must be 'm_u', 'random_joints' or 'nominal', "
+        f"got {cfg.source!r}"
+      )
+    if cfg.source != "m_u":
+      from cwi.env.random_reference import NominalUpperTargets, RandomUpperTargets
 
       robot: Entity = env.scene["robot"]
       ids, _ = robot.find_joints(get_robot(cfg.robot).upper_joints, preserve_order=True)
       limits = robot.data.soft_joint_pos_limits[0, ids]
-      self.random_targets = RandomUpperTargets(
-        cfg.robot, limits, env.step_dt, self.num_envs, self.device
-      )
+      kind = NominalUpperTargets if cfg.source == "nominal" else RandomUpperTargets
+      self.random_targets = kind(cfg.robot, limits, env.step_dt, self.num_envs, self.device)
     self.ref: dict[str, torch.Tensor] = self._frames()
     self.writer = (
       DataResetWriter(env, cfg.robot, self.dataset, cfg.reset) if cfg.reset is not None else None
@@ -719,11 +723,12 @@ class UpperReferenceCommandCfg(CommandTermCfg):
   """Adaptive start frames (failure-weighted bins); False draws uniformly over all frames."""
   reset: DataResetCfg | None = field(default_factory=DataResetCfg)
   """How episodes start from the data; None leaves the robot where the reset events put it."""
-  source: Literal["m_u", "random_joints"] = "m_u"
+  source: Literal["m_u", "random_joints", "nominal"] = "m_u"
   """m_u: references from the library (CWI); random_joints: joint targets re-drawn every second
   and interpolated, with their FK as the rest of the reference (uniform here; HOMIE* and the w/o
   AMASS-up ablation swap in HOMIE's curriculum targets, `cwi.baselines.homie`; M_u is still
-  loaded, for its keypoint layout and the reset writer's clip index)."""
+  loaded, for its keypoint layout and the reset writer's clip index); nominal: the nominal pose
+  held (`NominalUpperTargets`), a legs-first curriculum stage."""
   full_body: bool = False
   """Also load the clip's base state and lower joint angles (`ref["base_state"]`,
   `ref["lower_joint_pos"]`): HOVER*'s full-body reference; needs a format-2 M_u."""

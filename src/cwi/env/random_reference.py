@@ -99,3 +99,13 @@ class RandomUpperTargets:
       "hand_keypoints": hand_origin[..., None, :]
       + torch.einsum("nhij,hpj->nhpi", hand_rot, self.hand_offsets),
     }
+
+
+class NominalUpperTargets(RandomUpperTargets):
+  """The nominal pose held still (every target q0, zero velocity), with its FK as the rest of the
+  reference: a legs-first curriculum stage (`cwi train --upper-reference nominal`, the CPU
+  recipe's, not the paper's), where the arms neither move nor swing the base while the legs learn
+  to balance and step."""
+
+  def _sample(self, n: int) -> torch.Tensor:
+    return self.q0[self.upper_cols].expand(n, -1).clone()

@@ -13,7 +13,7 @@ TeacherDiscriminators = Literal["frozen", "fine-tune"]
 Stage = Literal["teacher", "student"]
 StudentVariant = Literal["deploy", "joint"]
 Distillation = Literal["rl+bc", "bc", "rl"]
-UpperReference = Literal["m_u", "random_joints"]
+UpperReference = Literal["m_u", "random_joints", "nominal"]
 LrSchedule = Literal["adaptive", "fixed"]
 StartState = Literal["data", "standing"]
 STUDENT_TASK_VARIANT = {"deploy": "student", "joint": "student_joint"}
@@ -63,7 +63,10 @@ class TrainOptions:
   style reward, as the paper's L_RL) or fine-tune (trained on against the student's windows)."""
   num_steps_per_env: int = 24
   upper_reference: UpperReference = "m_u"
-  """Training references of the upper body: M_u (CWI) or random joint targets (w/o AMASS-up)."""
+  """Training references of the upper body: M_u (CWI), random joint targets (w/o AMASS-up), or
+  the nominal pose held still (a legs-first curriculum stage for small budgets, not the paper's:
+  the arms do not swing the base while the legs learn; docs/cpu_recipe.md). Not taken from a
+  `--resume` run: each stage gives its own (as --no-randomization)."""
   start_state: StartState | None = None
   """How training episodes start: data (the paper's: legs and base from an M_l frame, arms from the
   M_u frame) or standing (mjlab's reset: the nominal standing pose at the env origin, and no
