@@ -35,6 +35,12 @@ def main() -> None:
   parser.add_argument("--dataset", default="", help="a CWI dataset folder ('' = synthetic)")
   parser.add_argument("--checkpoint", default=None, help="a teacher run's checkpoint")
   parser.add_argument("--start-state", choices=("standing", "data"), default="standing")
+  parser.add_argument(
+    "--upper-reference",
+    choices=("m_u", "nominal", "random_joints"),
+    default="m_u",
+    help="the arms' reference (m_u, as cwi eval; nominal: a legs-first stage's)",
+  )
   parser.add_argument("--num-envs", type=int, default=16)
   parser.add_argument("--steps", type=int, default=200)
   parser.add_argument("--settle", type=int, default=20)
@@ -55,7 +61,13 @@ def main() -> None:
   )
   if args.checkpoint:  # The run's robot, dataset and learner; the env as asked.
     options = from_checkpoint_runs(replace(options, resume=args.checkpoint))
-  options = replace(options, num_envs=args.num_envs, start_state=args.start_state, reference_bc=0.0)
+  options = replace(
+    options,
+    num_envs=args.num_envs,
+    start_state=args.start_state,
+    upper_reference=args.upper_reference,
+    reference_bc=0.0,
+  )
   policies = ("policy", "policy_legs_reference_arms") if args.checkpoint else ("reference", "zero")
   result: dict[str, dict[str, float]] = {}
   for name in policies:
