@@ -44,6 +44,12 @@ def main() -> None:
   parser.add_argument("--num-envs", type=int, default=16)
   parser.add_argument("--steps", type=int, default=200)
   parser.add_argument("--settle", type=int, default=20)
+  parser.add_argument(
+    "--seed",
+    type=int,
+    default=None,
+    help="the env's seed (goals, start frames); default: the task's",
+  )
   args = parser.parse_args()
 
   from mjlab.rl import RslRlVecEnvWrapper
@@ -71,7 +77,10 @@ def main() -> None:
   policies = ("policy", "policy_legs_reference_arms") if args.checkpoint else ("reference", "zero")
   result: dict[str, dict[str, float]] = {}
   for name in policies:
-    env = CwiRlEnv(training_env_cfg(options), device="cpu")
+    env_cfg = training_env_cfg(options)
+    if args.seed is not None:
+      env_cfg.seed = args.seed
+    env = CwiRlEnv(env_cfg, device="cpu")
     wrapped = RslRlVecEnvWrapper(env)
     act = None
     if args.checkpoint:
