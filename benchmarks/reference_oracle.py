@@ -48,7 +48,7 @@ def main() -> None:
     "--seed",
     type=int,
     default=None,
-    help="the env's seed (goals, start frames); default: the task's",
+    help="the env's seed (goals, start frames); default: unseeded",
   )
   args = parser.parse_args()
 
