@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar, get_args
 
 import torch
 from mjlab.managers.command_manager import CommandTerm, CommandTermCfg
@@ -443,6 +443,10 @@ class HeadCommandCfg(CommandTermCfg):
     return HeadCommand(self, env)
 
 
+UpperSource = Literal["m_u", "random_joints", "nominal"]
+"""Where the upper reference comes from (`UpperReferenceCommandCfg.source`)."""
+
+
 class UpperReferenceCommand(CommandTerm):
   """Per env a global frame index into the M_u train split: drawn at reset, advanced one frame per
   env step, redrawn (without moving the robot) when its clip ends.
@@ -474,7 +478,7 @@ class UpperReferenceCommand(CommandTerm):
     self.sampler = AdaptiveFrameSampler(self.reference.clip_offsets, fps, device=self.device)
     self.frame = self.sampler.sample(self.num_envs, adaptive=False)
     self.random_targets: RandomUpperTargets | None = None
-    if cfg.source not in ("m_u", "random_joints", "nominal"):
+    if cfg.source not in get_args(UpperSource):
       raise ValueError(
         "UpperReferenceCommandCfg.source must be 'm_u', 'random_joints' or 'nominal', "
         f"got {cfg.source!r}"
@@ -723,7 +727,7 @@ class UpperReferenceCommandCfg(CommandTermCfg):
   """Adaptive start frames (failure-weighted bins); False draws uniformly over all frames."""
   reset: DataResetCfg | None = field(default_factory=DataResetCfg)
   """How episodes start from the data; None leaves the robot where the reset events put it."""
-  source: Literal["m_u", "random_joints", "nominal"] = "m_u"
+  source: UpperSource = "m_u"
   """m_u: references from the library (CWI); random_joints: joint targets re-drawn every second
   and interpolated, with their FK as the rest of the reference (uniform here; HOMIE* and the w/o
   AMASS-up ablation swap in HOMIE's curriculum targets, `cwi.baselines.homie`; M_u is still
