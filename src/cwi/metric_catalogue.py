@@ -35,7 +35,7 @@ CATALOGUE: dict[str, MetricInfo] = {
     MetricInfo("h_err_mm", "mm", "h_err", "base height error", locomotion=True),
     MetricInfo("q_ddot_p95", "rad/s^2", "q_ddot_p95", "95th percentile of |joint acceleration|"),
     MetricInfo("d_dtw", "rad", "d_dtw", "relaxed-DTW distance of the legs to the curated clips"),
-    MetricInfo("alive_s", "s", "t_alive", "mean time an episode runs (to a fall, or its end)", True),
+    MetricInfo("alive_s", "s", "t_alive", "mean time an episode runs (to a fall or its end)", True),
   )
 }
 """The summary metrics (`summarize`'s keys), in the order tables show them."""
