@@ -272,7 +272,7 @@ def test_kabsch_recovers_a_known_rotation() -> None:
 
 def test_the_nominal_upper_reference_holds_the_nominal_pose(oli_dataset, exact_cfg):
   # The legs-first stage: every env's upper reference is q0 with zero velocity, at every step,
-  # and its hand keypoints are those of the robot's own FK at q0 (what the student would see).
+  # and its hand keypoints (what the student would see) do not move; an M_u env's differ from q0.
   cfg = exact_cfg("oli", "teacher", oli_dataset, 2)
   cfg.commands[UPPER_COMMAND].source = "nominal"
   env = CwiRlEnv(cfg, device="cpu")
