@@ -132,8 +132,7 @@ class HomieUpperTargets(RandomUpperTargets):
     super().__init__(*args, **kwargs)
 
   def _sample(self, n: int) -> torch.Tensor:
-    q0 = self.q0[self.upper_cols]
-    return curriculum_targets(q0, self.low, self.high, n, self.ratio)
+    return curriculum_targets(self.fk.upper_q0, self.low, self.high, n, self.ratio)
 
 
 class HomieUpperReferenceCommand(UpperReferenceCommand):

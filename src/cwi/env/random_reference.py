@@ -21,6 +21,54 @@ from cwi.robots.kinematics import RobotKinematics
 RESAMPLE_S = 1.0
 
 
+class UpperTargetKinematics:
+  """The upper reference in M_u's fields (float32, base frame) of given upper joint targets: the
+  robot's forward kinematics of them, the rest of the robot at q0 and its base at the origin."""
+
+  def __init__(self, robot: str, device: str | torch.device) -> None:
+    spec = get_robot(robot)
+    layout = UpperLayout.from_spec(spec)
+    self.kinematics = RobotKinematics(spec.compile_raw_model()).to(device)
+    names = self.kinematics.joint_names
+    self.upper_cols = torch.tensor([names.index(j) for j in spec.upper_joints], device=device)
+    nominal = spec.nominal_pose()
+    self.q0 = torch.tensor([nominal.get(j, 0.0) for j in names], device=device)
+    self.upper_q0 = self.q0[self.upper_cols]
+    """(17,) the nominal pose of the upper joints."""
+    self.key_bodies = [self.kinematics.body_index(b) for b in layout.key_bodies]
+    self.hand_bodies = [self.kinematics.body_index(b) for b in layout.hand_bodies]
+    f32 = {"dtype": torch.float32, "device": device}
+    self.key_offsets = torch.as_tensor(layout.key_offsets, **f32)
+    self.site_pos = torch.as_tensor(layout.site_pos, **f32)
+    self.site_rot = torch.as_tensor(layout.site_rot, **f32)
+    self.hand_offsets = torch.as_tensor(np.asarray(layout.hand_offsets), **f32)
+    self.device = device
+
+  def fields(self, joint_pos: torch.Tensor, joint_vel: torch.Tensor) -> dict[str, torch.Tensor]:
+    """(N, 17) upper joint targets and their velocities -> the reference's fields."""
+    n = joint_pos.shape[0]
+    q = self.q0.expand(n, -1).clone()
+    q[:, self.upper_cols] = joint_pos
+    eye = torch.eye(3, device=self.device).expand(n, -1, -1)
+    pos, rot = self.kinematics.forward(torch.zeros(n, 3, device=self.device), eye, q)
+    body_pos, body_rot = pos[:, self.key_bodies], rot[:, self.key_bodies]
+    hand_rot = rot[:, self.hand_bodies] @ self.site_rot
+    hand_origin = pos[:, self.hand_bodies] + torch.einsum(
+      "nhij,hj->nhi", rot[:, self.hand_bodies], self.site_pos
+    )
+    return {
+      "joint_pos": joint_pos,
+      "joint_vel": joint_vel,
+      "body_pos": body_pos,
+      "body_rot": body_rot,
+      "body_rot6d": torch.cat([body_rot[..., :, 0], body_rot[..., :, 1]], dim=-1),
+      "body_keypoints": body_pos[..., None, :]
+      + torch.einsum("nkij,pj->nkpi", body_rot, self.key_offsets),
+      "hand_keypoints": hand_origin[..., None, :]
+      + torch.einsum("nhij,hpj->nhpi", hand_rot, self.hand_offsets),
+    }
+
+
 class RandomUpperTargets:
   """Per env: the previous and next target and the time since the previous one."""
 
@@ -33,20 +81,7 @@ class RandomUpperTargets:
     device: str | torch.device,
     resample_s: float = RESAMPLE_S,
   ) -> None:
-    spec = get_robot(robot)
-    layout = UpperLayout.from_spec(spec)
-    self.kinematics = RobotKinematics(spec.compile_raw_model()).to(device)
-    names = self.kinematics.joint_names
-    self.upper_cols = torch.tensor([names.index(j) for j in spec.upper_joints], device=device)
-    nominal = spec.nominal_pose()
-    self.q0 = torch.tensor([nominal.get(j, 0.0) for j in names], device=device)
-    self.key_bodies = [self.kinematics.body_index(b) for b in layout.key_bodies]
-    self.hand_bodies = [self.kinematics.body_index(b) for b in layout.hand_bodies]
-    f32 = {"dtype": torch.float32, "device": device}
-    self.key_offsets = torch.as_tensor(layout.key_offsets, **f32)
-    self.site_pos = torch.as_tensor(layout.site_pos, **f32)
-    self.site_rot = torch.as_tensor(layout.site_rot, **f32)
-    self.hand_offsets = torch.as_tensor(np.asarray(layout.hand_offsets), **f32)
+    self.fk = UpperTargetKinematics(robot, device)
     self.low, self.high = soft_limits[:, 0].to(device), soft_limits[:, 1].to(device)
     self.steps_per_target = max(1, round(resample_s / step_dt))
     self.step_dt = step_dt
@@ -78,27 +113,7 @@ class RandomUpperTargets:
     alpha = (self.phase.float() / self.steps_per_target)[:, None]
     joint_pos = self.previous + alpha * (self.next - self.previous)
     joint_vel = (self.next - self.previous) / (self.steps_per_target * self.step_dt)
-    n = joint_pos.shape[0]
-    q = self.q0.expand(n, -1).clone()
-    q[:, self.upper_cols] = joint_pos
-    eye = torch.eye(3, device=self.device).expand(n, -1, -1)
-    pos, rot = self.kinematics.forward(torch.zeros(n, 3, device=self.device), eye, q)
-    body_pos, body_rot = pos[:, self.key_bodies], rot[:, self.key_bodies]
-    hand_rot = rot[:, self.hand_bodies] @ self.site_rot
-    hand_origin = pos[:, self.hand_bodies] + torch.einsum(
-      "nhij,hj->nhi", rot[:, self.hand_bodies], self.site_pos
-    )
-    return {
-      "joint_pos": joint_pos,
-      "joint_vel": joint_vel,
-      "body_pos": body_pos,
-      "body_rot": body_rot,
-      "body_rot6d": torch.cat([body_rot[..., :, 0], body_rot[..., :, 1]], dim=-1),
-      "body_keypoints": body_pos[..., None, :]
-      + torch.einsum("nkij,pj->nkpi", body_rot, self.key_offsets),
-      "hand_keypoints": hand_origin[..., None, :]
-      + torch.einsum("nhij,hpj->nhpi", hand_rot, self.hand_offsets),
-    }
+    return self.fk.fields(joint_pos, joint_vel)
 
 
 class NominalUpperTargets(RandomUpperTargets):
@@ -108,4 +123,4 @@ class NominalUpperTargets(RandomUpperTargets):
   to balance and step."""
 
   def _sample(self, n: int) -> torch.Tensor:
-    return self.q0[self.upper_cols].expand(n, -1).clone()
+    return self.fk.upper_q0.expand(n, -1).clone()

@@ -67,6 +67,12 @@ class TrainOptions:
   the nominal pose held still (a legs-first curriculum stage for small budgets, not the paper's:
   the arms do not swing the base while the legs learn; docs/cpu_recipe.md). Not taken from a
   `--resume` run: each stage gives its own (as --no-randomization)."""
+  upper_amplitude: float | None = None
+  """The arm-motion ramp (a curriculum stage for small budgets, not the paper's): M_u's upper
+  references scaled about the nominal pose by an amplitude that starts here and moves toward 1
+  while the episodes last and back while they fall (`cwi.env.amplitude_ramp`). Left out: no ramp
+  (amplitude 1). A `--resume` of a ramp run needs it again and goes on from the checkpoint's
+  amplitude, not this one; M_u only (--upper-reference m_u)."""
   start_state: StartState | None = None
   """How training episodes start: data (the paper's: legs and base from an M_l frame, arms from the
   M_u frame) or standing (mjlab's reset: the nominal standing pose at the env origin, and no

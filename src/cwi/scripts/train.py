@@ -36,6 +36,7 @@ from mjlab.rl import RslRlVecEnvWrapper
 from mjlab.utils.os import dump_yaml
 
 from cwi.checkpoints import CheckpointError, load_checkpoint, printable
+from cwi.env.amplitude_ramp import use_amplitude_ramp
 from cwi.env.commands import UPPER_COMMAND, UpperReferenceCommandCfg, command_cfg
 from cwi.env.grouped import CwiRlEnv
 from cwi.env.randomization import RandomizationCfg
@@ -275,6 +276,8 @@ def training_env_cfg(options: TrainOptions) -> ManagerBasedRlEnvCfg:
   upper = command_cfg(env_cfg.commands, UPPER_COMMAND, UpperReferenceCommandCfg)
   upper.source = options.upper_reference
   configure_env(options.method, env_cfg, options.stage, training=True)
+  if options.upper_amplitude is not None:  # After the method's: it scales M_u, which they replace.
+    use_amplitude_ramp(env_cfg, options.upper_amplitude)
   if options.start_state == "standing":  # After the method's own reset choices: it overrides them.
     use_standing_starts(env_cfg)
   return env_cfg
@@ -293,6 +296,11 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
     ):
       expected = "a positive number" if name in positive else "a number >= 0"
       raise ValueError(f"--{name.replace('_', '-')} {value}: expected {expected}")
+  if options.upper_amplitude is not None and options.upper_reference != "m_u":
+    raise ValueError(
+      f"--upper-amplitude scales M_u's references; --upper-reference {options.upper_reference} "
+      "replaces them"
+    )
   options = from_checkpoint_runs(options)
   if options.start_state is None:
     options = replace(options, start_state="data")
