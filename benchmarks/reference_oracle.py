@@ -41,6 +41,13 @@ def main() -> None:
     default="m_u",
     help="the arms' reference (m_u, as cwi eval; nominal: a legs-first stage's)",
   )
+  parser.add_argument(
+    "--upper-amplitude",
+    type=float,
+    default=None,
+    help="M_u's arm motion scaled about q0 by this fixed amplitude (the ramp's, held; "
+    "default: M_u as it is)",
+  )
   parser.add_argument("--num-envs", type=int, default=16)
   parser.add_argument("--steps", type=int, default=200)
   parser.add_argument("--settle", type=int, default=20)
@@ -54,6 +61,8 @@ def main() -> None:
 
   from mjlab.rl import RslRlVecEnvWrapper
 
+  from cwi.env.amplitude_ramp import CURRICULUM_TERM as RAMP_TERM
+  from cwi.env.amplitude_ramp import AmplitudeRampCommand
   from cwi.env.commands import LOCO_COMMAND
   from cwi.env.grouped import CwiRlEnv
   from cwi.env.mdp.quantities import upper_reference
@@ -72,12 +81,14 @@ def main() -> None:
     num_envs=args.num_envs,
     start_state=args.start_state,
     upper_reference=args.upper_reference,
+    upper_amplitude=args.upper_amplitude,
     reference_bc=0.0,
   )
   policies = ("policy", "policy_legs_reference_arms") if args.checkpoint else ("reference", "zero")
   result: dict[str, dict[str, float]] = {}
   for name in policies:
     env_cfg = training_env_cfg(options)
+    env_cfg.curriculum.pop(RAMP_TERM, None)  # A probe holds the amplitude it is given.
     if args.seed is not None:
       env_cfg.seed = args.seed
     env = CwiRlEnv(env_cfg, device="cpu")
@@ -87,6 +98,9 @@ def main() -> None:
       runner = CwiRunner(wrapped, agent_cfg(options), None, "cpu")
       runner.load(args.checkpoint, map_location="cpu")
       act = runner.get_inference_policy("cpu")
+    upper = upper_reference(env)
+    if isinstance(upper, AmplitudeRampCommand) and args.upper_amplitude is not None:
+      upper.set_amplitude(args.upper_amplitude)  # Not the one the checkpoint restored.
     reference = ReferenceUpperActions(env)
     upper_ids = env.action_manager.get_term(ACTION_TERM).target_ids[reference.dims]
     metrics = env.metrics_manager
