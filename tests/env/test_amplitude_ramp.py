@@ -89,12 +89,33 @@ def test_data_starts_put_the_arms_at_the_scaled_reference(ramp_env) -> None:
   torch.testing.assert_close(robot.data.joint_pos[:, ids], expected, atol=1e-5, rtol=0)
 
 
+def test_an_env_s_first_episode_is_not_counted(ramp_env) -> None:
+  # rsl_rl starts training with random episode lengths (init_at_random_ep_len): the first
+  # episode each env ends after the command was built has a length it did not live.
+  term = _term(ramp_env)
+  saved = term.state_dict()
+  counter = ramp_env.common_step_counter
+  try:
+    term.last_check, term.ended_episodes, term.ended_steps = counter, 0, 0
+    ramp_env.episode_length_buf[:] = 0  # a reset of envs that ended no episode
+    ramp.upper_amplitude_curriculum(ramp_env, torch.tensor([0, 1]))
+    ramp_env.episode_length_buf[:] = 900
+    ramp.upper_amplitude_curriculum(ramp_env, torch.tensor([0, 1]))
+    assert (term.ended_episodes, term.ended_steps) == (0, 0)
+    ramp_env.episode_length_buf[:] = 100
+    ramp.upper_amplitude_curriculum(ramp_env, torch.tensor([1]))
+    assert (term.ended_episodes, term.ended_steps) == (1, 100)
+  finally:
+    term.load_state_dict(saved)
+
+
 def test_the_term_moves_the_amplitude_once_per_interval_on_the_episodes_that_ended(
   ramp_env,
 ) -> None:
   term = _term(ramp_env)
   saved = term.state_dict()
   counter = ramp_env.common_step_counter
+  term.episode_counted[:] = True  # past each env's first episode
   interval = round(ramp.INTERVAL_S / ramp_env.step_dt)  # 250 env steps
   long_episode = round(6.0 / ramp_env.step_dt)
   short_episode = round(1.0 / ramp_env.step_dt)
@@ -128,7 +149,9 @@ def test_bad_amplitudes_and_sources_are_named(oli_dataset, tmp_path) -> None:
   from tests.env.conftest import exact_env_cfg
 
   cfg = exact_env_cfg("oli", "teacher", oli_dataset, 2)
-  with pytest.raises(ValueError, match=r"--upper-amplitude: 1.5, expected an amplitude in \[0, 1\]"):
+  with pytest.raises(
+    ValueError, match=r"--upper-amplitude: 1.5, expected an amplitude in \[0, 1\]"
+  ):
     ramp.use_amplitude_ramp(cfg, 1.5)
   cfg.commands[UPPER_COMMAND].source = "nominal"
   with pytest.raises(ValueError, match="scales CWI's M_u reference.*source 'nominal'"):

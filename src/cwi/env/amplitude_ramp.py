@@ -7,7 +7,8 @@ frames are the library's own, unchanged: the paper's reference. Episodes that st
 start with the arms at the scaled frame too.
 
 The amplitude a starts at `initial_amplitude` and moves by `step` once every `interval_s` of env
-time, on how long the episodes that ended in that interval lasted (falls and time-outs alike):
+time, on how long the episodes that ended in that interval lasted (falls and time-outs alike;
+not an env's first after a start or resume, whose length rsl_rl drew at random):
 up when their mean is at least `up_s`, down when it is below `down_s`, capped to [0, 1]. So the
 arms move more while the legs keep the robot up and less when it falls. This is the stage after
 `--upper-reference nominal` (a = 0 held): docs/cpu_recipe.md.
@@ -57,6 +58,9 @@ class AmplitudeRampCommand(UpperReferenceCommand):
     self.ended_episodes = 0
     self.ended_steps = 0
     super().__init__(cfg, env)
+    self.episode_counted = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+    """Per env: whether its episodes count. Not an env's first since this command was built:
+    training starts (and resumes) with random episode lengths (rsl_rl's init_at_random_ep_len)."""
     self.fk = UpperTargetKinematics(cfg.robot, self.device)
     self.ref = self._frames()
 
@@ -130,10 +134,13 @@ def upper_amplitude_curriculum(
       f"the amplitude ramp needs commands[{UPPER_COMMAND!r}] to be an AmplitudeRampCommandCfg, "
       f"got {type(term).__name__}"
     )
-  lengths = env.episode_length_buf[env_ids]
-  lengths = lengths[lengths > 0]  # The first reset of all envs ends no episode.
-  term.ended_episodes += int(lengths.numel())
-  term.ended_steps += int(lengths.sum())
+  ids = torch.arange(env.num_envs, device=env.device)[env_ids]
+  lengths = env.episode_length_buf[ids]
+  ended = lengths > 0  # The env's own first reset ends no episode.
+  counted = lengths[ended & term.episode_counted[ids]]
+  term.episode_counted[ids[ended]] = True
+  term.ended_episodes += int(counted.numel())
+  term.ended_steps += int(counted.sum())
   interval = max(1, round(interval_s / env.step_dt))
   if env.common_step_counter - term.last_check >= interval and term.ended_episodes > 0:
     mean_s = term.ended_steps / term.ended_episodes * env.step_dt
