@@ -154,7 +154,7 @@ def test_bad_amplitudes_and_sources_are_named(oli_dataset, tmp_path) -> None:
   ):
     ramp.use_amplitude_ramp(cfg, 1.5)
   cfg.commands[UPPER_COMMAND].source = "nominal"
-  with pytest.raises(ValueError, match="scales CWI's M_u reference.*source 'nominal'"):
+  with pytest.raises(ValueError, match=r"scales CWI's M_u reference.*source 'nominal'"):
     ramp.use_amplitude_ramp(cfg, 0.2)
   options = small_run(tmp_path, oli_dataset, upper_amplitude=0.2, upper_reference="nominal")
   with pytest.raises(ValueError, match="--upper-amplitude scales M_u's references"):
