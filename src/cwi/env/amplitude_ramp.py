@@ -53,7 +53,8 @@ class AmplitudeRampCommand(UpperReferenceCommand):
       raise ValueError(f"the amplitude ramp scales M_u's references, not source {cfg.source!r}")
     check_amplitude(cfg.initial_amplitude, "AmplitudeRampCommandCfg.initial_amplitude")
     self.amplitude = cfg.initial_amplitude
-    self.fk: UpperTargetKinematics | None = None  # The base class's constructor reads frames.
+    # Before the base class's constructor, which computes the first frames.
+    self.fk = UpperTargetKinematics(cfg.robot, env.device)
     self.last_check = 0
     self.ended_episodes = 0
     self.ended_steps = 0
@@ -61,12 +62,10 @@ class AmplitudeRampCommand(UpperReferenceCommand):
     self.episode_counted = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
     """Per env: whether its episodes count. Not an env's first since this command was built:
     training starts (and resumes) with random episode lengths (rsl_rl's init_at_random_ep_len)."""
-    self.fk = UpperTargetKinematics(cfg.robot, self.device)
-    self.ref = self._frames()
 
   def _frames(self) -> dict[str, torch.Tensor]:
     frames = super()._frames()
-    if self.fk is None or self.amplitude >= 1.0:
+    if self.amplitude >= 1.0:
       return frames
     q0, a = self.fk.upper_q0, self.amplitude
     scaled = self.fk.fields(q0 + a * (frames["joint_pos"] - q0), a * frames["joint_vel"])
