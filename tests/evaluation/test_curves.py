@@ -84,6 +84,10 @@ def test_missing_tags_leave_their_panels_out(tmp_path: Path) -> None:
   ]
   only_return = load_runs([fake_run(tmp_path / "sparse", {"Train/mean_reward": [1.0]})])
   assert [p.title for p, _ in present_panels(only_return)] == ["Mean episode return"]
+  # A curriculum's state (mjlab logs the terms' returns as Curriculum/<term>[/<key>]).
+  ramps = {"Curriculum/upper_amplitude/amplitude": [0.1], "Curriculum/upper_action_ratio": [0.2]}
+  ramped = load_runs([fake_run(tmp_path / "ramped", ramps)])
+  assert [(p.title, tags) for p, tags in present_panels(ramped)] == [("Curricula", list(ramps))]
 
 
 def test_several_runs_overlaid_with_their_names(tmp_path: Path) -> None:

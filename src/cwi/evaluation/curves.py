@@ -3,8 +3,9 @@
 A run folder holds rsl_rl's `events.out.tfevents.*` (several after a resume). The panels group the
 scalar tags rsl_rl, mjlab and cwi log (`Train/*`, `Loss/reward_<group>` from the multi-critic
 learner, `Episode_Reward/*`, `Episode_Metrics/*`, `Episode_Termination/*`, the discriminators'
-`Loss/<name>/*`, learning rate and policy std); a panel whose tags are absent is left out. The CSV
-holds every plotted point (run, tag, iteration, env_steps, value), so numbers can be quoted.
+`Loss/<name>/*`, learning rate, policy std and `Curriculum/*`); a panel whose tags are absent is
+left out. The CSV holds every plotted point (run, tag, iteration, env_steps, value), so numbers can
+be quoted.
 """
 
 from __future__ import annotations
@@ -70,6 +71,8 @@ PANELS: tuple[Panel, ...] = (
   Panel("PPO losses", r"Loss/(surrogate|value|value_[a-z]+|bc_loss|bc)", "loss"),
   Panel("Policy entropy", r"Loss/entropy", "entropy"),
   Panel("Policy std, BC weight", r"Policy/mean_std|Loss/bc_lambda", ""),
+  # mjlab logs each curriculum term's return (the amplitude ramp's, HOMIE*'s ratio).
+  Panel("Curricula", r"Curriculum/.+", ""),
   # The adaptive schedule moves the rate by factors of 1.5: a log scale shows it.
   Panel("Learning rate, KL", r"Loss/learning_rate(_.+)?|Loss/.*kl.*", "", log_y=True),
 )
