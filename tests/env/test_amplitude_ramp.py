@@ -89,6 +89,31 @@ def test_data_starts_put_the_arms_at_the_scaled_reference(ramp_env) -> None:
   torch.testing.assert_close(robot.data.joint_pos[:, ids], expected, atol=1e-5, rtol=0)
 
 
+def test_episodes_count_only_once_any_length_could_have_ended(ramp_env) -> None:
+  # Right after a start or resume only the short episodes have ended yet: counting them would
+  # pull the amplitude down. Nothing counts for one full episode length after the first reset.
+  term = _term(ramp_env)
+  saved = term.state_dict()
+  counter = ramp_env.common_step_counter
+  try:
+    term.started_at = None
+    term.episode_counted[:] = True
+    term.ended_episodes = term.ended_steps = 0
+    term.last_check = counter + ramp_env.max_episode_length  # no interval due: counts stay
+    ramp_env.episode_length_buf[:] = 50
+    for offset, counted in (
+      (0, 0),
+      (ramp_env.max_episode_length - 1, 0),
+      (ramp_env.max_episode_length, 2),
+    ):
+      ramp_env.common_step_counter = counter + offset
+      ramp.upper_amplitude_curriculum(ramp_env, torch.tensor([0, 1]))
+      assert term.ended_episodes == counted
+  finally:
+    ramp_env.common_step_counter = counter
+    term.load_state_dict(saved)
+
+
 def test_an_env_s_first_episode_is_not_counted(ramp_env) -> None:
   # rsl_rl starts training with random episode lengths (init_at_random_ep_len): the first
   # episode each env ends after the command was built has a length it did not live.
@@ -97,6 +122,8 @@ def test_an_env_s_first_episode_is_not_counted(ramp_env) -> None:
   counter = ramp_env.common_step_counter
   try:
     term.last_check, term.ended_episodes, term.ended_steps = counter, 0, 0
+    term.started_at = counter - ramp_env.max_episode_length
+    term.episode_counted[:] = False  # as built
     ramp_env.episode_length_buf[:] = 0  # a reset of envs that ended no episode
     ramp.upper_amplitude_curriculum(ramp_env, torch.tensor([0, 1]))
     ramp_env.episode_length_buf[:] = 900
@@ -116,6 +143,7 @@ def test_the_term_moves_the_amplitude_once_per_interval_on_the_episodes_that_end
   saved = term.state_dict()
   counter = ramp_env.common_step_counter
   term.episode_counted[:] = True  # past each env's first episode
+  term.started_at = counter - ramp_env.max_episode_length  # and past the first episode length
   interval = round(ramp.INTERVAL_S / ramp_env.step_dt)  # 250 env steps
   long_episode = round(6.0 / ramp_env.step_dt)
   short_episode = round(1.0 / ramp_env.step_dt)

@@ -8,7 +8,8 @@ start with the arms at the scaled frame too.
 
 The amplitude a starts at `initial_amplitude` and moves by `step` once every `interval_s` of env
 time, on how long the episodes that ended in that interval lasted (falls and time-outs alike;
-not an env's first after a start or resume, whose length rsl_rl drew at random):
+not an env's first after a start or resume, whose length rsl_rl drew at random, and none in the
+first episode length after it, when only short episodes can have ended):
 up when their mean is at least `up_s`, down when it is below `down_s`, capped to [0, 1]. So the
 arms move more while the legs keep the robot up and less when it falls. This is the stage after
 `--upper-reference nominal` (a = 0 held): docs/cpu_recipe.md.
@@ -62,6 +63,9 @@ class AmplitudeRampCommand(UpperReferenceCommand):
     self.episode_counted = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
     """Per env: whether its episodes count. Not an env's first since this command was built:
     training starts (and resumes) with random episode lengths (rsl_rl's init_at_random_ep_len)."""
+    self.started_at: int | None = None
+    """The env step of the curriculum's first call in this process; nothing counts for one episode
+    length after it, while only episodes shorter than the time since then can have ended."""
 
   def _frames(self) -> dict[str, torch.Tensor]:
     frames = super()._frames()
@@ -133,6 +137,10 @@ def upper_amplitude_curriculum(
       f"the amplitude ramp needs commands[{UPPER_COMMAND!r}] to be an AmplitudeRampCommandCfg, "
       f"got {type(term).__name__}"
     )
+  if term.started_at is None:
+    term.started_at = env.common_step_counter
+  if env.common_step_counter - term.started_at < env.max_episode_length:
+    return {"amplitude": term.amplitude}
   ids = torch.arange(env.num_envs, device=env.device)[env_ids]
   lengths = env.episode_length_buf[ids]
   ended = lengths > 0  # The env's own first reset ends no episode.
