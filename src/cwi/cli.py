@@ -219,7 +219,8 @@ class DatasetBuild:
 
 @dataclass
 class DatasetPropose:
-  """Rank clips (best window each) for a walking or squatting library; write a manifest proposal."""
+  """Rank clips' windows (the best of each) for a walking or squatting library; write a manifest
+  proposal."""
 
   clips_dir: tyro.conf.Positional[str]
   kind: str
@@ -231,6 +232,10 @@ class DatasetPropose:
   """How many candidates the proposal lists."""
   window_s: float = 4.0
   """Window length (s); shorter clips are taken whole."""
+  per_clip: int = 1
+  """Windows per clip at most: the best, then others that meet the criteria and do not overlap."""
+  any_direction: bool = False
+  """Walks: steady walking in any planar direction (backward, sideways), not only forward."""
 
   def run(self) -> int:
     from cwi.datasets.lower import KINDS, propose_candidates
@@ -244,6 +249,8 @@ class DatasetPropose:
       self.out,
       self.window_s,
       top=self.top,
+      per_clip=self.per_clip,
+      direction="any" if self.any_direction else "forward",
     )
     for candidate in proposal.candidates[: self.top]:
       print(f"{candidate.name} [{candidate.start_s:g}, {candidate.end_s:g}] s: {candidate.note()}")

@@ -22,6 +22,7 @@ from cwi.datasets import (
   find_clips,
   load_clip,
 )
+from cwi.datasets.clips import BaseMotion
 from cwi.datasets.lower import (
   UPRIGHT_ROT6D,
   LowerBodyLibrary,
@@ -31,6 +32,7 @@ from cwi.datasets.lower import (
   plan_lower_library,
   propose_candidates,
   read_manifest,
+  window_candidates,
 )
 from cwi.datasets.upper import (
   PAPER_FRAMES,
@@ -550,6 +552,65 @@ def test_candidate_proposals_rank_walks_and_squats(corpus, tmp_path) -> None:
   assert len(plan.items) == sum(c.passes for c in squat.candidates)
   text = (tmp_path / "squat.yaml").read_text()
   assert all(f"# not taken: {c.name}" in text for c in squat.candidates if not c.passes)
+
+
+def _gaits(*sections: tuple[float, float, float], fps: float = 10.0) -> BaseMotion:
+  """A base that moves at (v_x, v_y) for `seconds`, section after section, level and unturned."""
+  vel = np.concatenate([np.tile([vx, vy, 0.0], (round(t * fps), 1)) for t, vx, vy in sections])
+  n = len(vel)
+  return BaseMotion(np.tile(np.eye(3), (n, 1, 1)), vel, np.zeros(n), np.full(n, 0.86))
+
+
+def test_several_windows_per_clip_and_walks_in_any_direction() -> None:
+  # 4 s forward at 0.8 m/s, 4 s sideways (left) at 0.5, 4 s backward at 0.6, 3 s standing.
+  motion = _gaits((4, 0.8, 0.0), (4, 0.0, 0.5), (4, -0.6, 0.0), (3, 0.0, 0.0))
+  args = ("09_12", motion, 10.0, "walk", 3.0, 0.5)
+  # Forward only: the forward window (the earliest of the equally good ones); nothing else
+  # passes, so nothing else is taken however many are allowed.
+  (forward,) = window_candidates(*args, count=4)
+  assert (forward.start_s, forward.end_s, forward.passes) == (0.0, 3.0, True)
+  assert window_candidates(*args) == [forward]
+  # Any direction: the three steady walks, 31 frames each, none overlapping; standing still fails.
+  # (Their scores are 0 up to rounding, so their order is not asserted.)
+  windows = sorted(window_candidates(*args, count=4, direction="any"), key=lambda c: c.start_s)
+  assert [(c.start_s, c.end_s) for c in windows] == [(0.0, 3.0), (4.0, 7.0), (8.0, 11.0)]
+  assert all(c.passes and c.score == pytest.approx(0.0, abs=1e-9) for c in windows)
+  assert "v_x +0.00+-0.00 m/s, v_y +0.50+-0.00" in windows[1].note()
+  assert "v_x -0.60+-0.00 m/s, v_y +0.00+-0.00" in windows[2].note()
+  assert len(window_candidates(*args, count=2, direction="any")) == 2
+  # A sway across the direction of travel (v_y std 0.35 m/s, above WALK_MAX_SPEED_STD) is part of
+  # the gait; the same swing in speed along it is not steady walking.
+  t = np.arange(50) / 10.0
+  swing = 0.35 * np.sqrt(2.0) * np.sin(2 * np.pi * t)
+  for vel, steady in (((-0.6, swing), True), ((-0.6 + swing, 0.0), False)):
+    sway = _gaits((5, 0.0, 0.0))
+    sway.lin_vel[:, 0], sway.lin_vel[:, 1] = vel
+    (window,) = window_candidates("sway", sway, 10.0, "walk", 3.0, 0.5, direction="any")
+    assert window.passes is steady, vel
+  # The best window is kept even when it fails: a clip of standing still.
+  (still,) = window_candidates("still", _gaits((5, 0.0, 0.0)), 10.0, "walk", 3.0, 0.5, count=3)
+  assert not still.passes and still.start_s == 0.0
+
+
+def test_several_windows_proposed_and_bad_options_named(corpus, tmp_path, capsys) -> None:
+  out = tmp_path / "walk.yaml"
+  args = ["dataset", "propose", str(corpus["clips"]), "--kind", "walk", "--out", str(out)]
+  assert main([*args, "--per-clip", "3", "--any-direction", "--window-s", "0.5"]) == 1
+  text = out.read_text()
+  assert "up to 3 non-overlapping windows of each clip, walking in any direction" in text
+  entries = read_manifest(out).entries
+  straight = [e for e in entries if e.name == "walk_straight"]
+  assert len(straight) >= 2 and len({e.start_s for e in straight}) == len(straight)
+  plan = plan_lower_library(out, find_clips(corpus["clips"]), SPEC, "walk")
+  assert len(plan.items) == len(entries)
+  capsys.readouterr()
+  for bad, expected in (
+    (["--kind", "squat", "--any-direction"], "direction 'any' applies to walk proposals only"),
+    (["--per-clip", "0"], "per_clip must be at least 1, got 0"),
+    (["--window-s", "-1"], "window_s must be a positive number of seconds, got -1.0"),
+  ):
+    assert main([*args, *bad]) == 2
+    assert expected in capsys.readouterr().err
 
 
 def test_report_files(built) -> None:

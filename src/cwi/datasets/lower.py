@@ -41,7 +41,8 @@ an episode start (`LowerBodyLibrary.reset_frames`), and never enter the discrimi
 Format version 2 added the reset features. Version-1 libraries still open; their `reset_frames`
 gives an upright base with a warning (rebuild for exact resets).
 
-`propose_candidates` ranks windows of the corpus by base-velocity and base-height statistics and
+`propose_candidates` ranks windows of the corpus by base-velocity and base-height statistics (the
+best of each clip, optionally more that do not overlap; walks forward, or in any direction) and
 writes a manifest proposal to edit by hand.
 """
 
@@ -59,6 +60,7 @@ import yaml
 
 from cwi.datasets.clips import (
   MANIFEST_FILE,
+  BaseMotion,
   ClipError,
   ClipFile,
   base_motion,
@@ -513,11 +515,15 @@ class LowerBodyLibrary(StackedClipsView):
 # What a good window looks like (paper: steady walking; squats with a large height change while
 # standing in place). Scores are "higher is better"; `passes` tells whether a window meets them.
 WALK_SPEED = (0.3, 1.2)
-"""Mean forward speed v_x (m/s)."""
+"""Mean walking speed (m/s): of v_x when walking forward, of |(v_x, v_y)| in any direction."""
 WALK_MAX_SPEED_STD = 0.25
 WALK_MAX_HEIGHT_STD = 0.03
 SQUAT_MIN_HEIGHT_RANGE = 0.15
 SQUAT_MAX_PLANAR_SPEED = 0.15
+WalkDirection = Literal["forward", "any"]
+WALK_DIRECTIONS: tuple[WalkDirection, ...] = ("forward", "any")
+"""Which walks are good: forward only (the default), or steady walking in any planar direction
+(backward, sideways, diagonal: a library that covers a command box with v_x < 0 and v_y != 0)."""
 
 
 @dataclass(frozen=True)
@@ -536,8 +542,8 @@ class Candidate:
     tag = " [synthetic]" if self.synthetic else ""
     return (
       f"score {self.score:+.3f}, {verdict}; v_x {s['vx_mean']:+.2f}+-{s['vx_std']:.2f} m/s, "
-      f"|v_y| {s['vy_abs']:.2f}, |yaw rate| {s['yaw_abs']:.2f} rad/s, base height "
-      f"{s['h_mean']:.3f}+-{s['h_std']:.3f} m (range {s['h_range']:.3f}){tag}"
+      f"v_y {s['vy_mean']:+.2f}+-{s['vy_std']:.2f}, |yaw rate| {s['yaw_abs']:.2f} rad/s, base "
+      f"height {s['h_mean']:.3f}+-{s['h_std']:.3f} m (range {s['h_range']:.3f}){tag}"
     )
 
 
@@ -546,8 +552,10 @@ class Proposal:
   kind: Kind
   robot: str
   candidates: list[Candidate]
-  """Best window of every usable clip, best first."""
+  """The best windows of every usable clip (`per_clip` at most, the first always), best first."""
   failures: list[tuple[str, str]] = field(default_factory=list)
+  per_clip: int = 1
+  direction: WalkDirection = "forward"
 
 
 def _window_stats(height: np.ndarray, lin_vel: np.ndarray, yaw: np.ndarray, width: int):
@@ -558,7 +566,10 @@ def _window_stats(height: np.ndarray, lin_vel: np.ndarray, yaw: np.ndarray, widt
   return {
     "vx_mean": vx.mean(-1),
     "vx_std": vx.std(-1),
+    "vy_mean": vy.mean(-1),
+    "vy_std": vy.std(-1),
     "vy_abs": np.abs(vy.mean(-1)),
+    "vxy_cov": ((vx - vx.mean(-1, keepdims=True)) * (vy - vy.mean(-1, keepdims=True))).mean(-1),
     "yaw_abs": np.abs(w.mean(-1)),
     "planar_speed": np.hypot(vx, vy).mean(-1),
     "h_mean": h.mean(-1),
@@ -567,13 +578,23 @@ def _window_stats(height: np.ndarray, lin_vel: np.ndarray, yaw: np.ndarray, widt
   }
 
 
-def _scores(kind: Kind, s: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def _scores(
+  kind: Kind, s: dict[str, np.ndarray], direction: WalkDirection = "forward"
+) -> tuple[np.ndarray, np.ndarray]:
   if kind == "walk":
-    gap = np.maximum(0.0, WALK_SPEED[0] - s["vx_mean"]) + np.maximum(
-      0.0, s["vx_mean"] - WALK_SPEED[1]
-    )
-    score = -(4.0 * gap + s["vx_std"] + 3.0 * s["h_std"] + s["vy_abs"] + 0.3 * s["yaw_abs"])
-    passes = (gap == 0) & (s["vx_std"] <= WALK_MAX_SPEED_STD) & (s["h_std"] <= WALK_MAX_HEIGHT_STD)
+    if direction == "forward":
+      speed, spread, sideways = s["vx_mean"], s["vx_std"], s["vy_abs"]
+    else:
+      # The mean velocity's length, and the spread of the velocity along it: a gait's sway across
+      # the direction of travel is part of the gait (std 0.16-0.27 m/s in v_y for CMU's forward
+      # walks), not unsteadiness, in whatever direction the walk goes.
+      speed = np.hypot(s["vx_mean"], s["vy_mean"])
+      ux, uy = s["vx_mean"] / np.maximum(speed, 1e-9), s["vy_mean"] / np.maximum(speed, 1e-9)
+      variance = ux**2 * s["vx_std"] ** 2 + 2 * ux * uy * s["vxy_cov"] + uy**2 * s["vy_std"] ** 2
+      spread, sideways = np.sqrt(np.maximum(variance, 0.0)), 0.0
+    gap = np.maximum(0.0, WALK_SPEED[0] - speed) + np.maximum(0.0, speed - WALK_SPEED[1])
+    score = -(4.0 * gap + spread + 3.0 * s["h_std"] + sideways + 0.3 * s["yaw_abs"])
+    passes = (gap == 0) & (spread <= WALK_MAX_SPEED_STD) & (s["h_std"] <= WALK_MAX_HEIGHT_STD)
   else:
     score = s["h_range"] - 2.0 * s["planar_speed"] - 0.3 * s["yaw_abs"]
     passes = (s["h_range"] >= SQUAT_MIN_HEIGHT_RANGE) & (
@@ -582,27 +603,47 @@ def _scores(kind: Kind, s: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarra
   return score, passes
 
 
-def best_window(
-  clip: RobotClip, base_body: str, kind: Kind, window_s: float, hop_s: float
-) -> Candidate:
-  """The clip's best window of `window_s` seconds (the whole clip if shorter), on a `hop_s` grid."""
-  motion = base_motion(clip, base_body)
-  width = min(clip.num_frames, max(AMP_WINDOW, round(window_s * clip.fps) + 1))
+def window_candidates(
+  name: str,
+  motion: BaseMotion,
+  fps: float,
+  kind: Kind,
+  window_s: float,
+  hop_s: float,
+  count: int = 1,
+  direction: WalkDirection = "forward",
+  synthetic: bool = False,
+) -> list[Candidate]:
+  """A clip's best windows of `window_s` seconds (the whole clip if shorter), on a `hop_s` grid:
+  the best one, then up to `count - 1` more that meet the criteria and overlap none taken, best
+  first (a long clip can hold several gaits: CMU 09_12 walks forward, turns, then backward)."""
+  num_frames = len(motion.height)
+  width = min(num_frames, max(AMP_WINDOW, round(window_s * fps) + 1))
   stats = _window_stats(motion.height, motion.lin_vel, motion.yaw_rate, width)
-  hop = max(1, round(hop_s * clip.fps))
-  starts = np.arange(0, clip.num_frames - width + 1, hop)
-  score, passes = _scores(kind, {k: v[starts] for k, v in stats.items()})
-  best = int(np.argmax(score))
-  start = int(starts[best])
-  return Candidate(
-    name=clip.name,
-    start_s=round(start / clip.fps, 3),
-    end_s=round((start + width - 1) / clip.fps, 3),
-    score=float(score[best]),
-    passes=bool(passes[best]),
-    synthetic=clip.synthetic,
-    stats={k: float(v[start]) for k, v in stats.items()},
-  )
+  hop = max(1, round(hop_s * fps))
+  starts = np.arange(0, num_frames - width + 1, hop)
+  score, passes = _scores(kind, {k: v[starts] for k, v in stats.items()}, direction)
+  taken: list[Candidate] = []
+  taken_starts: list[int] = []
+  for i in np.argsort(-score, kind="stable"):  # ties: the earlier window
+    if len(taken) == count:
+      break
+    start = int(starts[i])
+    if taken and (not passes[i] or any(abs(start - t) < width for t in taken_starts)):
+      continue
+    taken_starts.append(start)
+    taken.append(
+      Candidate(
+        name=name,
+        start_s=round(start / fps, 3),
+        end_s=round((start + width - 1) / fps, 3),
+        score=float(score[i]),
+        passes=bool(passes[i]),
+        synthetic=synthetic,
+        stats={k: float(v[start]) for k, v in stats.items()},
+      )
+    )
+  return taken
 
 
 def propose_candidates(
@@ -614,11 +655,24 @@ def propose_candidates(
   hop_s: float = 0.5,
   top: int = 10,
   log: Callable[[str], None] = print,
+  per_clip: int = 1,
+  direction: WalkDirection = "forward",
 ) -> Proposal:
-  """Rank the best window of every clip for `kind` and, with `out`, write the `top` of them as a
-  manifest proposal (each entry's note says why). Unusable clip files are skipped and listed."""
+  """Rank the best windows of every clip for `kind` (`per_clip` at most per clip) and, with `out`,
+  write the `top` of them as a manifest proposal (each entry's note says why). Unusable clip files
+  are skipped and listed. `direction` ("forward" or "any") applies to walks only."""
   if kind not in KINDS:
     raise ValueError(f"kind must be one of {list(KINDS)}, got {kind!r}")
+  if direction not in WALK_DIRECTIONS:
+    raise ValueError(f"direction must be one of {list(WALK_DIRECTIONS)}, got {direction!r}")
+  if kind != "walk" and direction != "forward":
+    raise ValueError(f"direction '{direction}' applies to walk proposals only, not to {kind}")
+  for label, value in (("window_s", window_s), ("hop_s", hop_s)):
+    if not (math.isfinite(value) and value > 0):
+      raise ValueError(f"{label} must be a positive number of seconds, got {value}")
+  for label, count in (("top", top), ("per_clip", per_clip)):
+    if count < 1:
+      raise ValueError(f"{label} must be at least 1, got {count}")
   spec = _spec(robot)
   clips = find_clips(clips_dir)
   if not clips:
@@ -631,9 +685,12 @@ def propose_candidates(
       failures.append((str(clip.path), str(err)))
       log(f"skipped: {err}")
       continue
-    candidates.append(best_window(loaded, spec.base_body, kind, window_s, hop_s))
-  candidates.sort(key=lambda c: (-c.score, c.name))
-  proposal = Proposal(kind, spec.name, candidates, failures)
+    motion = base_motion(loaded, spec.base_body)
+    candidates += window_candidates(
+      loaded.name, motion, loaded.fps, kind, window_s, hop_s, per_clip, direction, loaded.synthetic
+    )
+  candidates.sort(key=lambda c: (-c.score, c.name, c.start_s))
+  proposal = Proposal(kind, spec.name, candidates, failures, per_clip, direction)
   if out is not None:
     write_proposal(proposal, out, clips_dir, top)
   return proposal
@@ -644,6 +701,13 @@ def write_proposal(proposal: Proposal, out: str | Path, clips_dir: str | Path, t
   file builds as it is and a reviewer still sees what was left out and why."""
   chosen = proposal.candidates[:top]
   passing = [c for c in chosen if c.passes]
+  windows = (
+    "best window of each clip"
+    if proposal.per_clip == 1
+    else f"up to {proposal.per_clip} non-overlapping windows of each clip"
+  )
+  if proposal.direction == "any":
+    windows += ", walking in any direction"
   body = {
     "kind": proposal.kind,
     "robot": proposal.robot,
@@ -653,7 +717,7 @@ def write_proposal(proposal: Proposal, out: str | Path, clips_dir: str | Path, t
   }
   header = (
     f"# Proposed {proposal.kind} clips for {proposal.robot} from {Path(clips_dir).resolve()}\n"
-    f"# (best window of each clip, ranked by base velocity and height statistics; "
+    f"# ({windows}, ranked by base velocity and height statistics; "
     f"{len(passing)} of {len(chosen)} meet the criteria).\n"
     f"# Review, edit, then: cwi dataset build CLIPS_DIR --{proposal.kind} THIS_FILE ...\n"
   )
