@@ -114,6 +114,32 @@ def test_episodes_count_only_once_any_length_could_have_ended(ramp_env) -> None:
     term.load_state_dict(saved)
 
 
+def test_a_resume_waits_one_episode_length_too(ramp_env) -> None:
+  # A resume builds the env (whose first reset calls the curriculum), then `CwiRunner.load`
+  # restores the env's step counter and the term's state: the counter jumps by the steps of
+  # the run so far, and the wait must start from the restored counter, not from the first call.
+  term = _term(ramp_env)
+  saved = term.state_dict()
+  counter = ramp_env.common_step_counter
+  length = ramp_env.max_episode_length
+  try:
+    term.started_at = counter  # the curriculum's first call, at the env's first reset
+    term.episode_counted[:] = True
+    resumed = counter + 100 * length
+    term.load_state_dict(
+      saved | {"last_check": resumed + length, "ended_episodes": 0, "ended_steps": 0}
+    )
+    ramp_env.common_step_counter = resumed
+    ramp_env.episode_length_buf[:] = 50
+    for offset, counted in ((0, 0), (length - 1, 0), (length, 2)):
+      ramp_env.common_step_counter = resumed + offset
+      ramp.upper_amplitude_curriculum(ramp_env, torch.tensor([0, 1]))
+      assert term.ended_episodes == counted, offset
+  finally:
+    ramp_env.common_step_counter = counter
+    term.load_state_dict(saved)
+
+
 def test_an_env_s_first_episode_is_not_counted(ramp_env) -> None:
   # rsl_rl starts training with random episode lengths (init_at_random_ep_len): the first
   # episode each env ends after the command was built has a length it did not live.

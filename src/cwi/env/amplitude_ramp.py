@@ -64,8 +64,9 @@ class AmplitudeRampCommand(UpperReferenceCommand):
     """Per env: whether its episodes count. Not an env's first since this command was built:
     training starts (and resumes) with random episode lengths (rsl_rl's init_at_random_ep_len)."""
     self.started_at: int | None = None
-    """The env step of the curriculum's first call in this process; nothing counts for one episode
-    length after it, while only episodes shorter than the time since then can have ended."""
+    """The env step of the curriculum's first call in this process or since a resume; nothing
+    counts for one episode length after it, while only episodes shorter than the time since then
+    can have ended."""
 
   def _frames(self) -> dict[str, torch.Tensor]:
     frames = super()._frames()
@@ -84,6 +85,9 @@ class AmplitudeRampCommand(UpperReferenceCommand):
     }
 
   def load_state_dict(self, state: dict[str, float]) -> None:
+    # A resume: the runner restores the env's step counter with this state, so the wait for one
+    # episode length starts again at the next call, from the restored counter.
+    self.started_at = None
     self.last_check = int(state["last_check"])
     self.ended_episodes = int(state["ended_episodes"])
     self.ended_steps = int(state["ended_steps"])
