@@ -10,6 +10,7 @@ import pytest
 import torch
 from mjlab.utils.lab_api.math import quat_from_matrix
 
+from cwi.env.commands import UPPER_COMMAND
 from cwi.env.reference import rot6d_to_matrix_torch
 from cwi.env.resets import DataResetCfg, DataResetWriter
 
@@ -67,3 +68,72 @@ def test_reset_root_yaw_is_the_old_rot_z(yaw: float | None) -> None:
     dim=-1,
   )
   assert robot.root is not None and torch.equal(robot.root, expected)
+
+
+def test_walk_starts_nearest_the_goal_velocity(oli_dataset) -> None:
+  from cwi.env.data import library_paths
+  from cwi.env.resets import LowerStartFrames
+
+  walk = LowerStartFrames(library_paths(oli_dataset)["walk"], torch.device("cpu"))
+  velocity = walk.fields["base_lin_vel"][walk.start_frames, :2]
+  goals = torch.stack([velocity.min(0).values, velocity.max(0).values, velocity.mean(0)])
+  torch.manual_seed(0)
+  # So many candidates that every start frame is drawn: the choice is the nearest of all frames.
+  chosen = walk.sample_near(goals, 50 * len(walk.start_frames))
+  nearest = (velocity[None] - goals[:, None]).norm(dim=-1).min(dim=-1).values
+  got = (walk.fields["base_lin_vel"][chosen, :2] - goals).norm(dim=-1)
+  torch.testing.assert_close(got, nearest)
+  assert set(chosen.tolist()) <= set(walk.start_frames.tolist())
+  # One candidate is one uniform draw, the same as `sample`.
+  torch.manual_seed(1)
+  one = walk.sample_near(goals, 1)
+  torch.manual_seed(1)
+  assert torch.equal(one, walk.sample(3))
+
+
+def test_bad_walk_start_candidates_are_named(oli_dataset, tmp_path) -> None:
+  from cwi.scripts.train import run_training, training_env_cfg
+  from tests.helpers import small_run
+
+  with pytest.raises(
+    ValueError, match=r"DataResetCfg.walk_start_candidates: 0, expected an integer"
+  ):
+    DataResetWriter(None, "oli", oli_dataset, DataResetCfg(walk_start_candidates=0))  # type: ignore[arg-type]
+  for options, expected in (
+    (dict(walk_start_candidates=0), "--walk-start-candidates 0: expected an integer >= 1"),
+    (
+      dict(walk_start_candidates=4, start_state="standing"),
+      "--walk-start-candidates picks data starts; --start-state standing has none",
+    ),
+  ):
+    with pytest.raises(ValueError, match=expected):
+      run_training(small_run(tmp_path, oli_dataset, **options), log=lambda _: None)
+  cfg = training_env_cfg(
+    small_run(tmp_path, oli_dataset, start_state="data", walk_start_candidates=8)
+  )
+  assert cfg.commands[UPPER_COMMAND].reset.walk_start_candidates == 8  # type: ignore[attr-defined]
+
+
+def test_an_env_s_walk_starts_follow_its_goal(oli_dataset) -> None:
+  from cwi.env.commands import LOCO_COMMAND, LocomotionCommand, UpperReferenceCommand, command_term
+  from cwi.env.grouped import CwiRlEnv
+  from tests.env.conftest import exact_env_cfg
+
+  cfg = exact_env_cfg("oli", "teacher", oli_dataset, 8)
+  upper_cfg = cfg.commands[UPPER_COMMAND]
+  upper_cfg.reset.walk_start_candidates = 100_000  # type: ignore[attr-defined]
+  env = CwiRlEnv(cfg, device="cpu")
+  try:
+    env.reset()
+    writer = command_term(env, UPPER_COMMAND, UpperReferenceCommand).writer
+    goal = command_term(env, LOCO_COMMAND, LocomotionCommand).command[:, :2]
+    assert writer is not None
+    walk = writer.libraries["walk"]
+    walking = (writer.start_kind == 0).nonzero().flatten()
+    assert len(walking) > 0
+    velocity = walk.fields["base_lin_vel"][walk.start_frames, :2]
+    nearest = (velocity[None] - goal[walking, None]).norm(dim=-1).min(dim=-1).values
+    got = walk.fields["base_lin_vel"][writer.start_frame[walking], :2] - goal[walking]
+    torch.testing.assert_close(got.norm(dim=-1), nearest)
+  finally:
+    env.close()

@@ -549,6 +549,7 @@ class UpperReferenceCommand(CommandTerm):
         head,
         from_clip=from_clip,
         clip_start=clip_start,
+        goal_velocity=loco.command[ids, :2],
       )
     return extras
 

@@ -47,6 +47,11 @@ class DataResetCfg:
   """m/s on each axis."""
   base_ang_vel_noise: float = 0.1
   """rad/s on each axis."""
+  walk_start_candidates: int = 1
+  """A walk start is, of this many frames of the walk library drawn uniformly, the one whose base
+  (v_x, v_y) is nearest the goal's (ours; the paper does not say): 1 draws one uniformly. More
+  matter for a library of walks in several directions (`cwi dataset propose --any-direction`),
+  where a uniform frame may walk backward under a forward goal."""
 
 
 def clip_start_fields(
@@ -92,6 +97,15 @@ class LowerStartFrames:
     pick = torch.randint(0, len(self.start_frames), (n,), device=self.start_frames.device)
     return self.start_frames[pick]
 
+  def sample_near(self, goal_velocity: torch.Tensor, candidates: int) -> torch.Tensor:
+    """(n,) start frames: of `candidates` drawn uniformly per row, the one whose base (v_x, v_y)
+    is nearest the row of `goal_velocity` (n, 2; heading frame)."""
+    n = len(goal_velocity)
+    drawn = self.sample(n * candidates).view(n, candidates)
+    velocity = self.fields["base_lin_vel"][drawn][..., :2]
+    nearest = (velocity - goal_velocity[:, None]).norm(dim=-1).argmin(dim=-1)
+    return drawn[torch.arange(n, device=drawn.device), nearest]
+
   def history(self, frames: torch.Tensor) -> torch.Tensor:
     """(n, AMP_WINDOW - 1, D) the stacked features of the frames before each of `frames`."""
     return self.stacked[frames[:, None] + self._history[None]]
@@ -103,6 +117,11 @@ class DataResetWriter:
   def __init__(self, env: ManagerBasedRlEnv, robot: str, dataset: Path, cfg: DataResetCfg) -> None:
     from cwi.env.data import library_paths
 
+    if not (isinstance(cfg.walk_start_candidates, int) and cfg.walk_start_candidates >= 1):
+      raise ValueError(
+        f"DataResetCfg.walk_start_candidates: {cfg.walk_start_candidates!r}, expected an integer "
+        ">= 1 (1 draws a walk frame uniformly)"
+      )
     self.cfg = cfg
     self.env = env
     self.spec = get_robot(robot)
@@ -138,10 +157,14 @@ class DataResetWriter:
     head_target: torch.Tensor | None,
     from_clip: torch.Tensor | None = None,
     clip_start: dict[str, torch.Tensor] | None = None,
+    goal_velocity: torch.Tensor | None = None,
   ) -> None:
     """Start envs `env_ids`: `zero_velocity` (n,) picks the squat library, the upper joints come
     from the reference frame, the neck (if any) from `head_target` (n, H); the rows flagged in
-    `from_clip` (n,) take their lower body from `clip_start` (`clip_start_fields`) instead."""
+    `from_clip` (n,) take their lower body from `clip_start` (`clip_start_fields`) instead. With
+    `walk_start_candidates` > 1, walk starts are matched to `goal_velocity` (n, 2), needed then."""
+    if self.cfg.walk_start_candidates > 1 and goal_velocity is None:
+      raise ValueError("DataResetWriter.write: walk_start_candidates > 1 needs goal_velocity")
     n = len(env_ids)
     if n == 0:
       return
@@ -153,7 +176,10 @@ class DataResetWriter:
       if len(rows) == 0:
         continue
       lib = self.libraries[kind]
-      f = lib.sample(len(rows))
+      if kind == "walk" and goal_velocity is not None and self.cfg.walk_start_candidates > 1:
+        f = lib.sample_near(goal_velocity[rows].to(self.device), self.cfg.walk_start_candidates)
+      else:
+        f = lib.sample(len(rows))
       frames[rows] = f
       self.amp_history[env_ids[rows]] = lib.history(f)
       for name, value in lib.fields.items():

@@ -80,6 +80,11 @@ class TrainOptions:
   `--resume` run's, else the `--teacher` run's (a student), else data. standing is a first
   curriculum stage for small budgets, and giving data to `--resume` a standing run is the next
   one (docs/cpu_recipe.md); `cwi eval` starts from the data either way."""
+  walk_start_candidates: int | None = None
+  """Data starts: a walk start is, of this many frames drawn from the walk library, the one whose
+  base (v_x, v_y) is nearest the goal's (`DataResetCfg.walk_start_candidates`; for a library of
+  walks in several directions, `cwi dataset propose --any-direction`). Left out: the `--resume`
+  run's, else 1 (a uniform frame, as `cwi eval` draws)."""
   randomization: bool = True
   init_std: float | None = None
   """The actor's initial action std (action units). Left out: the `--resume` run's, else the

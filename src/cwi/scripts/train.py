@@ -145,7 +145,13 @@ def _at_path(cfg: dict, path: list[str] | tuple[str, ...]):
 
 RUN_FIXES = ("robot", "variant", "method", "dataset", "amp", "single_critic")
 """What a `--resume` checkpoint's run fixes (its task, method, data and learner)."""
-RUN_DEFAULTS = ("num_envs", "num_steps_per_env", "start_state", *LEARNER_SETTINGS)
+RUN_DEFAULTS = (
+  "num_envs",
+  "num_steps_per_env",
+  "start_state",
+  "walk_start_candidates",
+  *LEARNER_SETTINGS,
+)
 """What a `--resume` run gives the options left out (its size, start states and learner
 settings); a given one wins (a curriculum step, another machine's size)."""
 TEACHER_FIXES = ("robot", "method", "dataset", "amp")
@@ -280,6 +286,8 @@ def training_env_cfg(options: TrainOptions) -> ManagerBasedRlEnvCfg:
     use_amplitude_ramp(env_cfg, options.upper_amplitude)
   if options.start_state == "standing":  # After the method's own reset choices: it overrides them.
     use_standing_starts(env_cfg)
+  elif options.walk_start_candidates is not None and upper.reset is not None:
+    upper.reset.walk_start_candidates = options.walk_start_candidates
   return env_cfg
 
 
@@ -304,6 +312,14 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
   options = from_checkpoint_runs(options)
   if options.start_state is None:
     options = replace(options, start_state="data")
+  candidates = options.walk_start_candidates
+  if candidates is not None:
+    if isinstance(candidates, bool) or not isinstance(candidates, int) or candidates < 1:
+      raise ValueError(f"--walk-start-candidates {candidates}: expected an integer >= 1")
+    if options.start_state != "data":
+      raise ValueError(
+        f"--walk-start-candidates picks data starts; --start-state {options.start_state} has none"
+      )
   options = stage_options(options.method, options)
   if options.method != "cwi" and not options.run_name:
     options.run_name = options.method
