@@ -48,6 +48,13 @@ def main() -> None:
     help="M_u's arm motion scaled about q0 by this fixed amplitude (the ramp's, held; "
     "default: M_u as it is)",
   )
+  parser.add_argument(
+    "--walk-start-candidates",
+    type=int,
+    default=None,
+    help="data starts: the walk frame nearest the goal's (v_x, v_y) of this many draws "
+    "(default: one uniform frame, as cwi eval draws)",
+  )
   parser.add_argument("--num-envs", type=int, default=16)
   parser.add_argument("--steps", type=int, default=200)
   parser.add_argument("--settle", type=int, default=20)
@@ -82,6 +89,7 @@ def main() -> None:
     start_state=args.start_state,
     upper_reference=args.upper_reference,
     upper_amplitude=args.upper_amplitude,
+    walk_start_candidates=args.walk_start_candidates,
     reference_bc=0.0,
   )
   policies = ("policy", "policy_legs_reference_arms") if args.checkpoint else ("reference", "zero")
