@@ -89,6 +89,17 @@ def test_data_starts_put_the_arms_at_the_scaled_reference(ramp_env) -> None:
   torch.testing.assert_close(robot.data.joint_pos[:, ids], expected, atol=1e-5, rtol=0)
 
 
+def _assert_counted_after_one_episode_length(env, term, start: int) -> None:
+  """Two 50-step episodes end at env steps `start`, `start + L - 1` and `start + L` (L the max
+  episode length): only those at `start + L` count."""
+  env.episode_length_buf[:] = 50
+  length = env.max_episode_length
+  for offset, counted in ((0, 0), (length - 1, 0), (length, 2)):
+    env.common_step_counter = start + offset
+    ramp.upper_amplitude_curriculum(env, torch.tensor([0, 1]))
+    assert term.ended_episodes == counted, offset
+
+
 def test_episodes_count_only_once_any_length_could_have_ended(ramp_env) -> None:
   # Right after a start or resume only the short episodes have ended yet: counting them would
   # pull the amplitude down. Nothing counts for one full episode length after the first reset.
@@ -100,15 +111,7 @@ def test_episodes_count_only_once_any_length_could_have_ended(ramp_env) -> None:
     term.episode_counted[:] = True
     term.ended_episodes = term.ended_steps = 0
     term.last_check = counter + ramp_env.max_episode_length  # no interval due: counts stay
-    ramp_env.episode_length_buf[:] = 50
-    for offset, counted in (
-      (0, 0),
-      (ramp_env.max_episode_length - 1, 0),
-      (ramp_env.max_episode_length, 2),
-    ):
-      ramp_env.common_step_counter = counter + offset
-      ramp.upper_amplitude_curriculum(ramp_env, torch.tensor([0, 1]))
-      assert term.ended_episodes == counted
+    _assert_counted_after_one_episode_length(ramp_env, term, counter)
   finally:
     ramp_env.common_step_counter = counter
     term.load_state_dict(saved)
@@ -129,12 +132,7 @@ def test_a_resume_waits_one_episode_length_too(ramp_env) -> None:
     term.load_state_dict(
       saved | {"last_check": resumed + length, "ended_episodes": 0, "ended_steps": 0}
     )
-    ramp_env.common_step_counter = resumed
-    ramp_env.episode_length_buf[:] = 50
-    for offset, counted in ((0, 0), (length - 1, 0), (length, 2)):
-      ramp_env.common_step_counter = resumed + offset
-      ramp.upper_amplitude_curriculum(ramp_env, torch.tensor([0, 1]))
-      assert term.ended_episodes == counted, offset
+    _assert_counted_after_one_episode_length(ramp_env, term, resumed)
   finally:
     ramp_env.common_step_counter = counter
     term.load_state_dict(saved)
