@@ -15,7 +15,13 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 
 from cwi.learning.discriminator import AmpStyle
-from cwi.learning.distributed import all_ranks_agree, broadcast_module, ranks_from_env
+from cwi.learning.distributed import (
+  Ranks,
+  all_ranks_agree,
+  broadcast_module,
+  process_device,
+  ranks_from_env,
+)
 
 DIM = 6
 
@@ -75,6 +81,33 @@ def test_bad_rank_env_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
   monkeypatch.setenv("RANK", "2")
   with pytest.raises(ValueError, match="RANK 2"):
     ranks_from_env()
+
+
+def test_each_torchrun_process_takes_the_gpu_of_its_local_rank() -> None:
+  second_of_two = Ranks(world_size=2, global_rank=1, local_rank=1)
+  assert process_device("cuda", second_of_two) == "cuda:1"
+  assert process_device("cuda:1", second_of_two) == "cuda:1"
+  # The CPU is shared by the processes; one process keeps the device it was given.
+  assert process_device("cpu", second_of_two) == "cpu"
+  assert process_device("cuda", Ranks(1, 0, 0)) == "cuda"
+  assert process_device("cuda:3", Ranks(1, 0, 0)) == "cuda:3"
+  with pytest.raises(ValueError, match=r"--device cuda:0: .*cuda:1 for this one"):
+    process_device("cuda:0", second_of_two)
+
+
+def test_train_rejects_another_rank_s_gpu_before_building_anything(
+  tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+  from cwi.scripts.train import run_training
+  from tests.helpers import small_run
+
+  monkeypatch.setenv("WORLD_SIZE", "2")
+  monkeypatch.setenv("RANK", "0")
+  monkeypatch.setenv("LOCAL_RANK", "0")
+  options = small_run(tmp_path / "logs", tmp_path / "no_dataset", device="cuda:1")
+  with pytest.raises(ValueError, match="LOCAL_RANK"):
+    run_training(options, log=lambda _: None)
+  assert not (tmp_path / "logs").exists()
 
 
 def _train_worker(rank: int, world: int, port: int, out: str, dataset: str) -> None:

@@ -39,6 +39,22 @@ def ranks_from_env() -> Ranks:
   return ranks
 
 
+def process_device(device: str, ranks: Ranks) -> str:
+  """The device this process trains on. Under torchrun each process of a GPU run takes its own
+  GPU, so `cuda` means cuda:<LOCAL_RANK> (the one device rsl_rl's multi-GPU path accepts, and
+  torchrun passes LOCAL_RANK in the environment only); the CPU is shared by all processes, and one
+  process keeps the device it was given."""
+  if ranks.world_size == 1 or not device.startswith("cuda"):
+    return device
+  own = f"cuda:{ranks.local_rank}"
+  if device in ("cuda", own):
+    return own
+  raise ValueError(
+    f"--device {device}: under torchrun each process trains on the GPU of its LOCAL_RANK "
+    f"({own} for this one); pass --device cuda"
+  )
+
+
 def init_cpu_process_group(ranks: Ranks) -> None:
   """Join the gloo process group (MASTER_ADDR / MASTER_PORT from the env, as torchrun sets them)."""
   if not dist.is_initialized():

@@ -43,6 +43,7 @@ class TrainOptions:
   """Left out with `--resume`: the run's (as `--num-steps-per-env`)."""
   max_iterations: int = 1000
   device: str = "cpu"
+  """cpu, cuda or cuda:N; under torchrun, cuda is each process's cuda:<LOCAL_RANK>."""
   seed: int = 42
   log_root: str = "logs/cwi"
   run_name: str = ""

@@ -42,7 +42,7 @@ from cwi.env.grouped import CwiRlEnv
 from cwi.env.randomization import RandomizationCfg
 from cwi.files import write_json
 from cwi.learning.config import CwiPpoAlgorithmCfg, active_reward_groups
-from cwi.learning.distributed import ranks_from_env
+from cwi.learning.distributed import process_device, ranks_from_env
 from cwi.learning.mc_ppo import MultiCriticPPO
 from cwi.learning.options import CPU_AMP_BATCH_SIZE, STUDENT_TASK_VARIANT, TrainOptions
 from cwi.learning.runner import CwiRunner
@@ -320,13 +320,15 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
       raise ValueError(
         f"--walk-start-candidates picks data starts; --start-state {options.start_state} has none"
       )
+  ranks = ranks_from_env()
+  options = replace(options, device=process_device(options.device, ranks))
   options = stage_options(options.method, options)
   if options.method != "cwi" and not options.run_name:
     options.run_name = options.method
   task = task_of(options)
   env_cfg = training_env_cfg(options)
   # Each process of a torchrun its own seed; only rank 0 writes the run folder.
-  rank = ranks_from_env().global_rank
+  rank = ranks.global_rank
   env_cfg.seed = options.seed + rank
   train_cfg = agent_cfg(options)
   configure_agent(options.method, train_cfg, options.stage)
