@@ -160,6 +160,36 @@ def test_an_env_s_first_episode_is_not_counted(ramp_env) -> None:
     term.load_state_dict(saved)
 
 
+def test_an_env_whose_first_episode_ended_in_the_wait_counts_from_its_next(ramp_env) -> None:
+  # Every env ends its random-length first episode within one episode length, i.e. within the
+  # wait. Their next episodes must all count once the wait is over: were the first ones only
+  # noticed after it, the envs that live long would be missing from the next intervals, whose
+  # mean would then be of the short episodes alone (piece 11: 1.7 s counted where the episodes
+  # that ended lasted 6.2 s, and the amplitude fell 0.60 -> 0.50 after a resume).
+  term = _term(ramp_env)
+  saved = term.state_dict()
+  counter = ramp_env.common_step_counter
+  length = ramp_env.max_episode_length
+  try:
+    term.started_at = None
+    term.episode_counted[:] = False  # as built
+    term.ended_episodes = term.ended_steps = 0
+    term.last_check = counter + 2 * length  # no interval due: counts stay
+    ramp_env.episode_length_buf[:] = 0  # the env's own first reset
+    ramp.upper_amplitude_curriculum(ramp_env, torch.tensor([0, 1]))
+    ramp_env.common_step_counter = counter + length // 2
+    ramp_env.episode_length_buf[:] = 300  # the first episodes end, in the wait
+    ramp.upper_amplitude_curriculum(ramp_env, torch.tensor([0, 1]))
+    assert (term.ended_episodes, term.ended_steps) == (0, 0)
+    ramp_env.common_step_counter = counter + length + 1
+    ramp_env.episode_length_buf[:] = 600  # the next ones, after it
+    ramp.upper_amplitude_curriculum(ramp_env, torch.tensor([0, 1]))
+    assert (term.ended_episodes, term.ended_steps) == (2, 1200)
+  finally:
+    ramp_env.common_step_counter = counter
+    term.load_state_dict(saved)
+
+
 def test_the_term_moves_the_amplitude_once_per_interval_on_the_episodes_that_ended(
   ramp_env,
 ) -> None:

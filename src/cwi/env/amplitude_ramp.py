@@ -143,13 +143,16 @@ def upper_amplitude_curriculum(
     )
   if term.started_at is None:
     term.started_at = env.common_step_counter
-  if env.common_step_counter - term.started_at < env.max_episode_length:
-    return {"amplitude": term.amplitude}
   ids = torch.arange(env.num_envs, device=env.device)[env_ids]
   lengths = env.episode_length_buf[ids]
   ended = lengths > 0  # The env's own first reset ends no episode.
   counted = lengths[ended & term.episode_counted[ids]]
+  # Marked in the wait too: every env ends its first episode within it, so all of them count
+  # after it (marked only after it, the long-lived envs would be missing from the next
+  # intervals, whose mean would then be of the short episodes alone).
   term.episode_counted[ids[ended]] = True
+  if env.common_step_counter - term.started_at < env.max_episode_length:
+    return {"amplitude": term.amplitude}
   term.ended_episodes += int(counted.numel())
   term.ended_steps += int(counted.sum())
   interval = max(1, round(interval_s / env.step_dt))
