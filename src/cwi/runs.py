@@ -1,11 +1,14 @@
 """A trained run: the folder `cwi train` writes, and the one way to open one of its checkpoints.
 
 A run folder holds `model_<it>.pt` checkpoints, `summary.json` (the task and the options, written
-at the end) and, once `cwi eval` scored a checkpoint, `model_<it>.eval.json` next to it. Those
-conventions live here and nowhere else. `TrainedRun.open(checkpoint)` reads the checkpoint once,
-safely (`cwi.checkpoints.load_checkpoint`: tensors and plain types only, never code), and knows
-what the run fixes: task, robot, variant, method, dataset; it builds the env cfg a checkpoint is
-evaluated or played in (`env_cfg`, from `cwi.tasks`) and its actor (`actor`).
+at the end), `model_<it>.replay.pt` beside the last checkpoint (the discriminators' replay buffers,
+for an exact resume) and, once `cwi eval` scored a checkpoint, `model_<it>.eval.json` next to it.
+Those conventions live here and nowhere else, but for the replay file's name, which lives beside
+the runner that writes it (`cwi.learning.runner.replay_file`: this module sits above learning).
+`TrainedRun.open(checkpoint)` reads the checkpoint once, safely (`cwi.checkpoints.load_checkpoint`:
+tensors and plain types only, never code), and knows what the run fixes: task, robot, variant,
+method, dataset; it builds the env cfg a checkpoint is evaluated or played in (`env_cfg`, from
+`cwi.tasks`) and its actor (`actor`).
 
 This module imports neither torch nor mjlab at import time (`cwi compare` lists runs without them).
 """

@@ -1,8 +1,8 @@
 """`cwi train`'s checkpoints and run folders: a damaged, crafted or mismatched `--resume` /
 `--teacher` checkpoint is one line (exit 2) and leaves no folder; a run's facts (robot, dataset,
 task) come from the run it resumes or distils, a contradicting flag names both; a full disk
-leaves no temporary file; Ctrl-C saves a last checkpoint (exit 130); a NaN stop exits 3; run
-folders are never shared."""
+leaves no temporary file; a replay file that does not fit its checkpoint is named; Ctrl-C saves a
+last checkpoint (exit 130); a NaN stop exits 3; run folders are never shared."""
 
 from __future__ import annotations
 
@@ -16,8 +16,9 @@ import pytest
 import torch
 from mjlab.rl import MjlabOnPolicyRunner
 
-from cwi.checkpoints import load_checkpoint
+from cwi.checkpoints import CheckpointError, load_checkpoint
 from cwi.cli import main
+from cwi.learning.discriminator import AmpStyle
 from cwi.learning.options import TrainOptions
 from cwi.learning.runner import CheckpointWriteError, CwiRunner
 from cwi.scripts import train
@@ -235,3 +236,30 @@ def test_a_nan_stop_has_its_own_exit_code(tmp_path, capsys, monkeypatch, oli_dat
   assert "non-finite loss" in _one_line_error(capsys)
   (run,) = (tmp_path / "logs").glob("*/*")
   assert json.loads((run / "summary.json").read_text())["stopped"] == "non-finite loss at update 2"
+
+
+def test_a_replay_file_that_does_not_fit_its_checkpoint_is_named(tmp_path) -> None:
+  expert = {k: (lambda n: torch.zeros(n, 6)) for k in ("walk", "squat")}
+  amp = AmpStyle("dual", 6, expert, buffer_capacity=8)
+  amp.buffers["walk"].insert(torch.ones(3, 6))
+  runner = _bare_runner()
+  runner.alg, runner.device = SimpleNamespace(amp=amp), "cpu"
+  checkpoint, replay = tmp_path / "model_4.pt", tmp_path / "model_4.replay.pt"
+  torch.save({"iteration": 3, **amp.replay_state_dict()}, replay)
+  with pytest.raises(CheckpointError, match=r"model_4\.replay\.pt: field 'iteration': 3, .*4"):
+    runner._load_replay(checkpoint, {"iter": 4})
+  state = amp.replay_state_dict()
+  del state["buffers"]["squat"]
+  torch.save({"iteration": 4, **state}, replay)
+  with pytest.raises(CheckpointError, match=r"field 'buffers': expected \['squat', 'walk'\]"):
+    runner._load_replay(checkpoint, {"iter": 4})
+  replay.write_bytes(b"PK\x03\x04 half a file")
+  with pytest.raises(CheckpointError, match=r"model_4\.replay\.pt"):
+    runner._load_replay(checkpoint, {"iter": 4})
+  # The one that fits refills the buffers.
+  torch.save({"iteration": 4, **amp.replay_state_dict()}, replay)
+  fresh = AmpStyle("dual", 6, expert, buffer_capacity=8)
+  runner.alg = SimpleNamespace(amp=fresh)
+  note = runner._load_replay(checkpoint, {"iter": 4})
+  assert note == "replay buffers restored from model_4.replay.pt (walk 3, squat 0 windows)"
+  assert torch.equal(fresh.buffers["walk"].latest(8), torch.ones(3, 6))

@@ -166,6 +166,47 @@ def test_replay_buffer_is_a_fifo_ring():
     buf.insert(torch.zeros(3, 3))
 
 
+@pytest.mark.parametrize("stored", [3, 7])  # before and after the ring wraps
+def test_a_replay_buffers_state_restores_it_exactly(stored: int):
+  rows = torch.arange(2 * stored, dtype=torch.float32).reshape(stored, 2)
+  buf = ReplayBuffer(capacity=5, dim=2)
+  buf.insert(rows)
+  state = buf.state_dict()
+  # Only the stored rows travel (a buffer that never filled is small on disk).
+  assert state["data"].shape == (min(stored, 5), 2)
+  restored = ReplayBuffer(capacity=5, dim=2)
+  restored.load_state_dict(state)
+  assert len(restored) == len(buf) and torch.equal(restored.latest(5), buf.latest(5))
+  draw = [b.sample(50, generator=torch.Generator().manual_seed(3)) for b in (buf, restored)]
+  assert torch.equal(*draw)  # the same rows at the same indices: sampling goes on as before
+  more = torch.full((2, 2), -1.0)
+  buf.insert(more)
+  restored.insert(more)
+  assert torch.equal(restored.latest(5), buf.latest(5))
+
+
+def test_a_replay_state_of_another_capacity_keeps_the_newest_windows():
+  rows = torch.arange(14, dtype=torch.float32).reshape(7, 2)
+  buf = ReplayBuffer(capacity=5, dim=2)
+  buf.insert(rows)
+  smaller = ReplayBuffer(capacity=3, dim=2)
+  smaller.load_state_dict(buf.state_dict())
+  assert torch.equal(smaller.latest(3), rows[-3:])
+  larger = ReplayBuffer(capacity=8, dim=2)
+  larger.load_state_dict(buf.state_dict())
+  assert len(larger) == 5 and torch.equal(larger.latest(8), rows[-5:])
+
+
+def test_a_replay_state_that_does_not_fit_is_named():
+  state = ReplayBuffer(capacity=5, dim=2).state_dict()
+  with pytest.raises(ValueError, match=r"model_3\.replay\.pt: .*'data'.* 4 values per window"):
+    ReplayBuffer(capacity=5, dim=4).load_state_dict(
+      {**state, "data": torch.zeros(2, 2)}, source="model_3.replay.pt"
+    )
+  with pytest.raises(ValueError, match=r"'size'"):
+    ReplayBuffer(capacity=5, dim=2).load_state_dict({**state, "size": 9})
+
+
 def sine_windows(n: int, gen: torch.Generator) -> torch.Tensor:
   """(n, W, D) smooth expert windows: D phase-shifted sines of one random phase and speed."""
   phase = torch.rand(n, 1, 1, generator=gen) * 2 * math.pi

@@ -113,6 +113,32 @@ def test_resume_continues_from_the_checkpoint(tmp_path, oli_dataset, teacher_run
   assert result.checkpoint.name == "model_1.pt"
 
 
+def test_a_resume_refills_the_replay_buffers(tmp_path, oli_dataset) -> None:
+  quiet = lambda _: None  # noqa: E731
+  first = run_training(_options(tmp_path / "a", oli_dataset, max_iterations=2), log=quiet)
+  # A checkpoint at each iteration; the replay buffers only beside the last.
+  assert sorted(p.name for p in first.run_dir.glob("*.replay.pt")) == ["model_1.replay.pt"]
+  saved = torch.load(first.run_dir / "model_1.replay.pt", weights_only=True)
+  assert saved["iteration"] == 1 and set(saved["buffers"]) == {"walk", "squat"}
+  assert sum(b["size"] for b in saved["buffers"].values()) > 0
+  lines: list[str] = []
+  resumed = run_training(
+    _options(tmp_path / "b", oli_dataset, resume=str(first.checkpoint)), log=lines.append
+  )
+  assert any("replay buffers restored from model_1.replay.pt" in line for line in lines), lines
+  after = torch.load(resumed.run_dir / "model_2.replay.pt", weights_only=True)["buffers"]
+  for name, before in saved["buffers"].items():
+    # The resumed run went on writing after the saved windows (the rings never wrapped here).
+    assert torch.equal(after[name]["data"][: before["size"]], before["data"]), name
+  assert sum(b["size"] for b in after.values()) > sum(b["size"] for b in saved["buffers"].values())
+  lines.clear()
+  run_training(
+    _options(tmp_path / "c", oli_dataset, resume=str(first.run_dir / "model_0.pt")),
+    log=lines.append,
+  )
+  assert any("no model_0.replay.pt beside the checkpoint" in line for line in lines), lines
+
+
 @pytest.mark.parametrize(
   ("name", "stage"),
   [

@@ -179,6 +179,48 @@ class ReplayBuffer:
     index = (self._next - k + torch.arange(k, device=self.data.device)) % self.capacity
     return self.data[index]
 
+  def state_dict(self) -> dict[str, Any]:
+    """The stored rows as they lie in the ring (only the filled ones) and the write cursor. A full
+    ring's rows are the buffer's own tensor, not a copy (0.25 GB at 200 k windows): save it
+    before inserting more."""
+    full = self._size == self.capacity
+    return {
+      "capacity": self.capacity,
+      "dim": self.dim,
+      "next": self._next,
+      "size": self._size,
+      # A slice would save its whole storage: copy the filled rows of a ring not yet full.
+      "data": self.data if full else self.data[: self._size].clone(),
+    }
+
+  def load_state_dict(self, state: Mapping[str, Any], source: str = "state") -> None:
+    """Restore `state_dict()`: exactly (rows, cursor, hence sampling) at the same capacity; at
+    another capacity the newest windows that fit, oldest first. `source` names the file in the
+    errors."""
+    capacity, size, cursor, data = (state.get(k) for k in ("capacity", "size", "next", "data"))
+    if not (isinstance(capacity, int) and capacity >= 1):
+      raise ValueError(f"{source}: field 'capacity': expected a positive integer, got {capacity!r}")
+    if not (isinstance(size, int) and 0 <= size <= capacity):
+      raise ValueError(f"{source}: field 'size': expected 0..{capacity}, got {size!r}")
+    ring = isinstance(cursor, int) and 0 <= cursor < capacity
+    if not (ring and (size == capacity or cursor == size)):
+      raise ValueError(f"{source}: field 'next': {cursor!r} does not fit size {size} of {capacity}")
+    if not (isinstance(data, torch.Tensor) and tuple(data.shape) == (size, self.dim)):
+      shape = tuple(data.shape) if isinstance(data, torch.Tensor) else type(data).__name__
+      raise ValueError(
+        f"{source}: field 'data': expected ({size}, {self.dim}) windows of {self.dim} values per "
+        f"window, got {shape}"
+      )
+    data = data.to(self.data)
+    if capacity == self.capacity:
+      self.data[:size] = data
+      self._next, self._size = cursor, size
+      return
+    # Oldest first: after the wrap the oldest row is the one the cursor points at.
+    ordered = torch.cat([data[cursor:], data[:cursor]]) if size == capacity else data
+    self._next = self._size = 0
+    self.insert(ordered)
+
 
 def pooled_sampler(samplers: Sequence[Sampler], weights: Sequence[float]) -> Sampler:
   """A sampler over several expert sources, each giving a share of n proportional to its weight.
@@ -388,6 +430,23 @@ class AmpStyle:
     for name, disc in self.discriminators.items():
       disc.load_state_dict(state["discriminators"][name])
       self.optimizers[name].load_state_dict(state["optimizers"][name])
+
+  def replay_state_dict(self) -> dict[str, Any]:
+    """The policy windows in the replay buffers (kept out of `state_dict`: 2 x 200 k windows are
+    about 0.5 GB, so `CwiRunner` writes them beside the checkpoint, once per run folder)."""
+    return {"mode": self.mode, "buffers": {k: b.state_dict() for k, b in self.buffers.items()}}
+
+  def load_replay_state_dict(self, state: Mapping[str, Any], source: str = "state") -> None:
+    """Refill the replay buffers from `replay_state_dict()`; the mode and names must match."""
+    if state.get("mode") != self.mode:
+      mode = state.get("mode")
+      raise ValueError(f"{source}: replay buffers of AMP mode {mode!r}, not {self.mode!r}")
+    buffers = state.get("buffers")
+    if not isinstance(buffers, Mapping) or set(buffers) != set(self.buffers):
+      found = sorted(buffers) if isinstance(buffers, Mapping) else type(buffers).__name__
+      raise ValueError(f"{source}: field 'buffers': expected {sorted(self.buffers)}, got {found}")
+    for name, buffer in self.buffers.items():
+      buffer.load_state_dict(buffers[name], source=f"{source}: buffer '{name}'")
 
   def load_discriminators(self, state: Mapping[str, Any], source: str = "state") -> None:
     """Start from the discriminators (weights and input normalisers) of another run's

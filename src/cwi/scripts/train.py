@@ -353,6 +353,8 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
       # again (repeating its number and its checkpoint name); continue with the next one.
       runner.current_learning_iteration += 1
       log(f"[cwi] resumed from {options.resume} at iteration {runner.current_learning_iteration}")
+      if runner.replay_note:
+        log(f"[cwi] {runner.replay_note}")
     elif options.stage == "student" and options.init_critic_from_teacher and options.teacher:
       _init_critic_from(runner, Path(options.teacher), log)
   except BaseException:
