@@ -224,9 +224,17 @@ def test_ctrl_c_on_another_rank_names_rank_0_as_the_writer(
   monkeypatch.setattr("tempfile.tempdir", str(tmp_path / "scratch"))
   (tmp_path / "scratch").mkdir()
   _stop_third_update(monkeypatch, KeyboardInterrupt())
+  saved: list[str] = []
+  save = CwiRunner.save
+  monkeypatch.setattr(
+    CwiRunner, "save", lambda r, path, infos=None: saved.append(path) or save(r, path, infos)
+  )
   assert main(_small(tmp_path, oli_dataset)) == 130
   err = _one_line_error(capsys)
   assert err == "interrupted: training interrupted on rank 1 (rank 0 saves the run)"
+  # Its interrupt writes nothing (a checkpoint and 0.5 GB of replay buffers, then removed).
+  # (model_0 is rsl_rl's loop's: this runner is not really distributed, so its logger writes.)
+  assert [Path(p).name for p in saved] == ["model_0.pt"]
   assert not list((tmp_path / "scratch").iterdir()) and not (tmp_path / "logs").exists()
 
 

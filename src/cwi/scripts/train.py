@@ -373,8 +373,9 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
   finally:
     seconds = time.time() - start
     try:
-      if isinstance(stopped, KeyboardInterrupt) and _updates(runner) > updates:
-        # The policy after the last finished update, under the last finished iteration's name.
+      if isinstance(stopped, KeyboardInterrupt) and _updates(runner) > updates and rank == 0:
+        # The policy after the last finished update, under the last finished iteration's name
+        # (other ranks' folders are scratch: nothing of theirs is kept).
         runner.save(str(checkpoint_path(run_dir, runner.current_learning_iteration)))
     finally:
       if runner.logger.writer is not None and stopped is not None:
