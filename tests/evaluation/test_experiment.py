@@ -37,6 +37,8 @@ def test_ablation_smoke_run(tmp_path, oli_dataset) -> None:
   assert runs == {"cwi-teacher-oli", "cwi-student-oli"}
   teachers = list((tmp_path / "exp" / "runs" / "cwi-teacher-oli").iterdir())
   assert len(teachers) == 1
+  # Its runs are never resumed: checkpoints without the replay buffers beside them.
+  assert list(teachers[0].glob("model_*.pt")) and not list(teachers[0].glob("*.replay.pt"))
 
 
 def test_a_method_not_built_is_reported_and_skipped(tmp_path, monkeypatch) -> None:

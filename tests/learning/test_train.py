@@ -132,11 +132,12 @@ def test_a_resume_refills_the_replay_buffers(tmp_path, oli_dataset) -> None:
     assert torch.equal(after[name]["data"][: before["size"]], before["data"]), name
   assert sum(b["size"] for b in after.values()) > sum(b["size"] for b in saved["buffers"].values())
   lines.clear()
-  run_training(
-    _options(tmp_path / "c", oli_dataset, resume=str(first.run_dir / "model_0.pt")),
-    log=lines.append,
+  older = str(first.run_dir / "model_0.pt")
+  third = run_training(
+    _options(tmp_path / "c", oli_dataset, resume=older, replay_file=False), log=lines.append
   )
   assert any("no model_0.replay.pt beside the checkpoint" in line for line in lines), lines
+  assert third.checkpoint.is_file() and not list(third.run_dir.glob("*.replay.pt"))
 
 
 @pytest.mark.parametrize(

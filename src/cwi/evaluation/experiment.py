@@ -187,6 +187,7 @@ class _CommonTrainOptions(TypedDict):
   device: str
   seed: int
   log_root: str
+  replay_file: bool
 
 
 class _StageBudget(TypedDict):
@@ -221,6 +222,8 @@ def run_experiment(options: ExperimentOptions, log: Callable[[str], None] = prin
     device=options.device,
     seed=options.seed,
     log_root=str(out / "runs"),
+    # A study's runs are never resumed: no 0.5 GB replay file beside each checkpoint.
+    replay_file=False,
   )
 
   def stage_budget(plan: MethodPlan, stage: str) -> _StageBudget:

@@ -50,7 +50,13 @@ class TrainOptions:
   save_interval: int = 50
   logger: Literal["tensorboard", "wandb"] = "tensorboard"
   resume: str | None = None
-  """A checkpoint of an earlier run of the same task to continue from."""
+  """A checkpoint of an earlier run of the same task to continue from (its replay buffers too,
+  from the `model_<it>.replay.pt` beside it when there is one)."""
+  replay_file: bool = True
+  """Write the discriminators' replay buffers beside each checkpoint (`model_<it>.replay.pt`, the
+  folder's last one kept: up to 500 MiB at the default 2 x 200 k windows), so that `--resume`
+  continues with them. `--no-replay-file` saves the disk (a study's runs that never resume); a
+  resume then starts with empty buffers."""
   amp: AmpMode = "dual"
   single_critic: bool = False
   teacher: str | None = None

@@ -43,6 +43,8 @@ class CwiRunner(MjlabOnPolicyRunner):
   from the one beside the checkpoint it is given. Under torchrun only rank 0 saves: a resume gives
   every rank rank 0's windows."""
 
+  save_replay: bool = True
+  """Write `model_<it>.replay.pt` beside each checkpoint (`cwi train --no-replay-file`: no)."""
   replay_note: str | None = None
   """What the last `load` did with the replay buffers, for the log."""
 
@@ -61,7 +63,7 @@ class CwiRunner(MjlabOnPolicyRunner):
       path, "checkpoint", lambda tmp: super(CwiRunner, self).save(tmp, infos), check=load_checkpoint
     )
     amp = trained_amp(self.alg)
-    if amp is None:
+    if amp is None or not self.save_replay:
       return
     replay = replay_file(path)
     state = {"iteration": self.current_learning_iteration, **amp.replay_state_dict()}

@@ -347,6 +347,7 @@ def run_training(options: TrainOptions, log: Callable[[str], None] = print) -> T
     dump_yaml(run_dir / "params" / "env.yaml", asdict(env_cfg))
     dump_yaml(run_dir / "params" / "agent.yaml", train_cfg)
     runner = CwiRunner(wrapped, train_cfg, str(run_dir), options.device)
+    runner.save_replay = options.replay_file
     if options.resume is not None:
       runner.load(options.resume, map_location=options.device)
       # rsl_rl stores the index of the last finished iteration and would start learn() there
