@@ -1,7 +1,7 @@
 """Why do the discriminators separate a teacher's windows from the expert's? Where its lower-body
 windows differ from M_l's, feature group by feature group, one JSON object out.
 
-  python benchmarks/amp_gap.py --checkpoint recipes/oli_cpu/teacher11b/model_3395.pt \
+  python benchmarks/amp_gap.py --checkpoint recipes/oli_cpu/teacher12/model_3802.pt \
     --num-envs 32 --steps 150 --out gap.json
 
 The teacher's deterministic policy runs `--steps` env steps (standing starts, no randomisation,
