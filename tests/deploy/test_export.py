@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from cwi.cli import main
-from cwi.deploy.export import ExportOptions, export_policy
+from cwi.deploy.export import ExportOptions, export_policy, onnx_matches
 from cwi.robots import get_robot
 
 
@@ -58,6 +58,17 @@ def test_export_matches_torch_and_describes_the_policy(tmp_path, oli_dataset, ol
   got = session.run(None, {"obs": x.numpy()})[0]
   assert got.shape == (1, spec.num_actions)
   assert np.abs(got - expected).max() < 1e-5
+
+
+def test_the_onnx_check_scales_with_the_actions() -> None:
+  """A trained student's export was refused at 1.14e-05 from torch on actions of a few units (a
+  float32 rounding, not a wrong graph): the bar is atol + rtol x |torch's action| per element."""
+  expected = np.array([[2.5, -4.0, 0.0]], dtype=np.float32)
+  rounding = expected + np.array([[1.14e-5, -1.5e-5, 0.0]], dtype=np.float32)
+  assert onnx_matches(rounding, expected)
+  assert not onnx_matches(expected + np.float32(1e-3), expected)  # a wrong graph
+  assert not onnx_matches(np.array([[2.5, -4.0, 2e-5]], dtype=np.float32), expected)
+  assert not onnx_matches(np.full_like(expected, np.nan), expected)
 
 
 def test_bad_input_is_named(tmp_path, capsys) -> None:

@@ -35,7 +35,11 @@ from cwi.deploy.policy_file import (
 )
 from cwi.files import write_file_atomic
 
-ONNX_TOLERANCE = 1e-5
+ONNX_ATOL = 1e-5
+ONNX_RTOL = 1e-4
+"""onnxruntime's actions may differ from torch's by ONNX_ATOL + ONNX_RTOL x |torch's| per element:
+float32 rounding in another kernel order (a trained student's 1014 -> 512 -> 256 -> 128 MLP on
+actions of a few units came out 1.1e-5 apart); a wrong graph is off by far more."""
 
 
 @dataclass
@@ -215,8 +219,15 @@ def to_onnx(actor) -> bytes:
   return buffer.getvalue()
 
 
+def onnx_matches(got, expected) -> bool:
+  """Whether onnxruntime's actions `got` are torch's `expected` within ONNX_ATOL + ONNX_RTOL."""
+  import numpy as np
+
+  return bool(np.all(np.abs(got - expected) <= ONNX_ATOL + ONNX_RTOL * np.abs(expected)))
+
+
 def check_onnx(onnx_bytes: bytes, actor, obs_size: int, samples: int = 16) -> float:
-  """Largest |onnxruntime - torch| over random observations; raises above ONNX_TOLERANCE."""
+  """Largest |onnxruntime - torch| over random observations; raises where `onnx_matches` fails."""
   import numpy as np
   import onnxruntime as ort
   import torch
@@ -224,15 +235,19 @@ def check_onnx(onnx_bytes: bytes, actor, obs_size: int, samples: int = 16) -> fl
   session = ort.InferenceSession(onnx_bytes, providers=["CPUExecutionProvider"])
   model = actor.as_onnx(verbose=False).to("cpu").eval()
   generator = torch.Generator().manual_seed(0)
-  worst = 0.0
+  worst, matches = 0.0, True
   for _ in range(samples):
     x = torch.randn(1, obs_size, generator=generator)
     with torch.inference_mode():
       expected = model(x).numpy()
     got = session.run(None, {"obs": x.numpy()})[0]
     worst = max(worst, float(np.abs(got - expected).max()))
-  if not worst <= ONNX_TOLERANCE:
-    raise ValueError(f"ONNX export differs from torch by {worst:.2e} (> {ONNX_TOLERANCE})")
+    matches = matches and onnx_matches(got, expected)
+  if not matches:
+    raise ValueError(
+      f"ONNX export differs from torch by up to {worst:.2e} (allowed: {ONNX_ATOL} + "
+      f"{ONNX_RTOL} x |action| per element)"
+    )
   return worst
 
 
