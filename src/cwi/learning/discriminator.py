@@ -146,8 +146,8 @@ class ReplayBuffer:
     self.capacity = capacity
     self.dim = dim
     self.data = torch.zeros(capacity, dim, device=device, dtype=dtype)
-    self._next = 0
-    self._size = 0
+    self._next: int = 0
+    self._size: int = 0
 
   def __len__(self) -> int:
     return self._size
@@ -202,9 +202,10 @@ class ReplayBuffer:
       raise ValueError(f"{source}: field 'capacity': expected a positive integer, got {capacity!r}")
     if not (isinstance(size, int) and 0 <= size <= capacity):
       raise ValueError(f"{source}: field 'size': expected 0..{capacity}, got {size!r}")
-    ring = isinstance(cursor, int) and 0 <= cursor < capacity
-    if not (ring and (size == capacity or cursor == size)):
-      raise ValueError(f"{source}: field 'next': {cursor!r} does not fit size {size} of {capacity}")
+    if not isinstance(cursor, int) or not 0 <= cursor < capacity:
+      raise ValueError(f"{source}: field 'next': expected 0..{capacity - 1}, got {cursor!r}")
+    if size < capacity and cursor != size:
+      raise ValueError(f"{source}: field 'next': {cursor} does not fit size {size} of {capacity}")
     if not (isinstance(data, torch.Tensor) and tuple(data.shape) == (size, self.dim)):
       shape = tuple(data.shape) if isinstance(data, torch.Tensor) else type(data).__name__
       raise ValueError(
